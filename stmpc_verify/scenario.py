@@ -208,7 +208,7 @@ class TriggerSpec(_Strict):
 class SolverSpec(_Strict):
     """OCP solver settings (spec sec. 4, 8)."""
 
-    backend: Literal["ipopt", "fatrop", "sqp"] = "ipopt"
+    backend: Literal["ipopt", "fatrop", "sqp", "fast"] = "ipopt"
     tol: float = Field(1e-8, gt=0)
     max_iter: int = Field(200, ge=1)
     slack_weight: float = Field(1e6, gt=0)

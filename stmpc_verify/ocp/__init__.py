@@ -1,0 +1,17 @@
+"""The STMPC optimal control problem, paper eqs. (6)-(10) (docs/math.md §4, §8).
+
+Modules: :mod:`.transcription` (multiple shooting, layout, the two transcriptions),
+:mod:`.backends` (``ipopt``, ``fatrop``, ``sqp``, ``fast`` and their options),
+:mod:`.codegen` (C code of the stage functions, compiled once per machine),
+:mod:`.solution` (solution record, warm-start shift, numpy re-check), :mod:`.core` (the
+:class:`OCP` object and its content-keyed cache :func:`get_ocp`).
+"""
+
+from .backends import BACKENDS, FAST_DEFAULTS
+from .codegen import CFLAGS, cache_dir, compiled_functions
+from .core import OCP, design_key, get_ocp
+from .solution import FEAS_TOL, OCPSolution
+from .transcription import stage_error
+
+__all__ = ["BACKENDS", "CFLAGS", "FAST_DEFAULTS", "FEAS_TOL", "OCP", "OCPSolution",
+           "cache_dir", "compiled_functions", "design_key", "get_ocp", "stage_error"]
