@@ -37,3 +37,26 @@ def _rk4_cached(model: Model, h: float, substeps: int) -> ca.Function:
     w = ca.SX.sym("w", model.nw)
     xn = rk4_step_expr(model.f, x, u, w, h, substeps)
     return ca.Function("rk4", [x, u, w], [xn], ["x", "u", "w"], ["x_next"])
+
+
+def one_vector(f: ca.Function) -> ca.Function:
+    """``f`` with its vector inputs stacked into one (``f(x, u, w)`` as ``g([x; u; w])``).
+
+    CasADi's Python binding converts each numpy argument separately (~10 us each); the plant
+    step of the closed loop is called once per plant step.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        Vector inputs, first output used.
+
+    Returns
+    -------
+    casadi.Function
+    """
+    z = ca.MX.sym("z", sum(f.size1_in(i) for i in range(f.n_in())))
+    args, k = [], 0
+    for i in range(f.n_in()):
+        args.append(z[k:k + f.size1_in(i)])
+        k += f.size1_in(i)
+    return ca.Function(f"{f.name()}_z", [z], [f(*args)[0] if f.n_out() > 1 else f(*args)])

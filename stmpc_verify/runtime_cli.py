@@ -41,7 +41,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eta", type=float, default=None,
                    help="disturbance bound ||n||_2 <= eta of plant and trigger (default: scenario)")
     p.add_argument("--seed", type=int, default=None, help="disturbance seed (default: scenario)")
-    p.add_argument("--backend", default=None, help="OCP backend: ipopt, fatrop, sqp, fast (sqp with a "
+    p.add_argument("--backend", default=None,
+                   help="OCP backend: ipopt, fatrop, sqp, fast (sqp with a "
                    "Gauss-Newton Hessian and IPOPT fallback)")
     p.add_argument("--certificate", default=None, metavar="CERT",
                    help="take the design from this certificate JSON")

@@ -13,7 +13,8 @@ disturbance realisation for a given seed. The log format is documented in
   disturbance bound, also the design's declared ``eta``), ``disturbance_profile``, ``backend``,
   ``duration``, ``plant_step``, ``control_period``, ``sampling_period``;
 * ``ocp_solves``: trigger instants at which an OCP was solved (a hard solve followed by the
-  soft fallback counts once); ``nlp_calls``: hard + soft solver calls;
+  soft fallback counts once); ``nlp_calls``: hard + soft solver calls; ``backend_fallbacks``:
+  fast-backend solves re-solved by IPOPT (:mod:`stmpc_verify.controllers.base`);
 * ``samples``: instants at which the state was measured and transmitted (triggers included;
   ``stmpc``: ``t_k^i`` for ``i >= 0``; ``periodic``/``tube``: every control period; dual mode:
   every terminal-law update);
@@ -52,6 +53,7 @@ import numpy as np
 from .controllers import CONTROLLERS, RunContext, make_controller
 from .design import Design, make_design
 from .errors import ScenarioError, SolverError
+from .integrate import one_vector
 from .ocp import BACKENDS
 from .problem import Problem
 from .simlog import MODE_FALLBACK, SimLog
@@ -170,13 +172,13 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     ctx = RunContext(problem=problem, design=design, log=log, h=h, m=m, s=s, n=n, backend=be,
                      soft_fallback=bool(sc.solver.soft))
     ctrl = make_controller(controller, ctx)
-    plant = problem.plant_step
+    plant = one_vector(problem.plant_step)  # one numpy<->DM conversion per step, not three
     x = np.array(problem.x0, float)
     for j in range(n):
         log.x[j] = x
         u = np.asarray(ctrl.act(j, x), float)
         log.u[j] = u
-        x = np.asarray(plant(x, u, log.w[j])).ravel()
+        x = np.asarray(plant(np.concatenate([x, u, log.w[j]]))).ravel()
         if not np.all(np.isfinite(x)):
             raise SolverError("plant", "non-finite state", f"at t = {ts[j + 1]:.3f} s "
                               f"with controller {controller!r}")
@@ -254,6 +256,7 @@ def summarize(log: SimLog, problem: Problem, design: Design, controller: str,
         "sampling_period": float(sc.trigger.sampling_period),
         "ocp_solves": int(log.trigger.sum()),
         "nlp_calls": int(controller_stats.get("nlp_calls") or 0),
+        "backend_fallbacks": int(controller_stats.get("backend_fallbacks") or 0),
         "samples": int(samp.sum()),
         "t_enter_Xr": t_enter,
         "solves_before_Xr": int(np.sum(log.trigger & before)),
@@ -279,7 +282,7 @@ def summarize(log: SimLog, problem: Problem, design: Design, controller: str,
         "inter_trigger": _stats(np.diff(trig_t)),
         "samples_per_trigger": _stats(spt.astype(float)),
         "controller_stats": {k: v for k, v in controller_stats.items()
-                             if k not in ("t_switch", "nlp_calls")},
+                             if k not in ("t_switch", "nlp_calls", "backend_fallbacks")},
         "design": dd,
     })
 

@@ -22,15 +22,25 @@ the information pattern of a sampled / self-triggered loop.
    that sequence still covers ``t_j``, else the terminal law ``tau_d + kappa(x_e)``
    (saturated) from the current measurement, and retries the solve at the next control
    instant.
+
+**Backend fallback** (``solver.backend = "fast"``): a fast solve that fails is solved again by
+IPOPT from the same guess (:meth:`stmpc_verify.ocp.OCP.solve`) whenever it is the last solve
+the policy above would try: the soft solve, a hard solve without ``solver.soft``, and the hard
+solve after a soft solve that failed. A failed fast hard solve that the soft OCP follows is
+not re-solved (the soft solve decides; a zero-slack soft solution is the hard solution). Each
+fallback shows in the log's ``solver_status`` (``fast:<status>>ipopt:<status>``) and is counted
+in the summary's ``backend_fallbacks``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ..design import Design
+from ..integrate import one_vector
 from ..ocp import OCP, OCPSolution, get_ocp
 from ..problem import Problem
 from ..simlog import MODE_TERMINAL, SimLog
@@ -74,6 +84,7 @@ class RunContext:
     backend: str
     soft_fallback: bool
     _ocps: dict[bool, OCP] = field(default_factory=dict, repr=False)
+    _nominal: Any = field(default=None, repr=False)
 
     def ocp(self, soft: bool) -> OCP:
         if soft not in self._ocps:
@@ -86,7 +97,9 @@ class RunContext:
     def nominal_step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """One plant step of the *nominal* model (``w = 0``) with the plant's RK4 (spec sec. 8:
         the same integrator for the plant and for the prediction ``x_hat``)."""
-        return np.asarray(self.problem.plant_step(x, u, self._w0)).ravel()
+        if self._nominal is None:
+            self._nominal = one_vector(self.problem.plant_step)
+        return np.asarray(self._nominal(np.concatenate([x, u, self._w0]))).ravel()
 
     @property
     def _w0(self) -> np.ndarray:
@@ -187,10 +200,15 @@ class Controller:
         parts: list[str] = []
         cost = [0.0, 0]
 
-        def run(soft: bool, guess: OCPSolution | None) -> OCPSolution:
-            sol = ctx.ocp(soft).solve(x, t, guess)
+        def run(soft: bool, guess: OCPSolution | None, last: bool) -> OCPSolution:
+            # fast backend: IPOPT re-solves a failed fast solve only when the policy has no
+            # other solve left to try (``last``), see the module docstring
+            sol = ctx.ocp(soft).solve(x, t, guess, fallback=last)
             parts.append(f"{'soft' if soft else 'hard'}:{sol.status}")
             self.stats["nlp_calls"] = int(self.stats.get("nlp_calls") or 0) + 1
+            if sol.fallback_from is not None:
+                self.stats["backend_fallbacks"] = \
+                    int(self.stats.get("backend_fallbacks") or 0) + 1
             cost[0] += sol.solve_time
             cost[1] += max(sol.iterations, 0)
             return sol
@@ -198,18 +216,18 @@ class Controller:
         used: OCPSolution | None = None
         ssol: OCPSolution | None = None
         if self.soft_first and ctx.soft_fallback:
-            ssol = run(True, warm)
+            ssol = run(True, warm, True)
             if ssol.success and ssol.slack > SLACK_TOL:
                 used = ssol  # (10) still needs relaxing: the hard OCP is not tried
             else:
-                hsol = run(False, ssol if ssol.success else warm)
+                hsol = run(False, ssol if ssol.success else warm, not ssol.success)
                 used = hsol if hsol.success else (ssol if ssol.success else None)
         else:
-            hsol = run(False, warm)
+            hsol = run(False, warm, not ctx.soft_fallback)
             if hsol.success:
                 used = hsol
             elif ctx.soft_fallback:
-                ssol = run(True, warm)
+                ssol = run(True, warm, True)
                 used = ssol if ssol.success else None
         log.trigger[j] = True
         log.solver_status[j] = "|".join(parts)[:64]

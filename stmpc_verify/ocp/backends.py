@@ -5,7 +5,8 @@
   stage-wise layout of :class:`stmpc_verify.ocp.transcription.Layout`).
 * ``sqp`` -- CasADi ``sqpmethod``, exact Hessian, active-set QP ``qrqp``, stage-assembled
   compiled derivatives, warm-started with the shifted primal and dual solution.
-* ``fast`` -- as ``sqp`` with the Gauss-Newton Hessian (docs/perf.md §2), an iteration cap of
+* ``fast`` -- as ``sqp`` with the Gauss-Newton Hessian for the hard OCP (docs/perf.md §2; the
+  soft OCP keeps the exact Hessian, ``hessian = "auto"``), an iteration cap of
   :data:`FAST_MAX_ITER` SQP iterations and :data:`FAST_QP_MAX_ITER` active-set iterations per
   QP, and a **fallback to IPOPT**: a fast solve that does not converge, or whose solution
   fails the numpy re-check, is solved again by IPOPT from the same guess
@@ -32,7 +33,7 @@ FAST_MAX_ITER = 30
 FAST_QP_MAX_ITER = 200
 
 #: The levers of the fast backend, each measurable on its own (benchmarks/ocp_solve.py).
-FAST_DEFAULTS: dict[str, Any] = {"hessian": "gauss-newton", "qpsol": "qrqp",
+FAST_DEFAULTS: dict[str, Any] = {"hessian": "auto", "qpsol": "qrqp",
                                  "max_iter": FAST_MAX_ITER, "qp_max_iter": FAST_QP_MAX_ITER,
                                  "fallback": True}
 

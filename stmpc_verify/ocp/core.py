@@ -24,10 +24,10 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ScenarioError
-from .backends import BACKENDS, PLUGIN, solver_options
+from .backends import BACKENDS, FAST_DEFAULTS, PLUGIN, solver_options
 from .codegen import compiled_functions
-from .solution import FEAS_TOL, OCPSolution, violation
-from .transcription import Layout, sx_nlp, stage_assembled, stage_functions
+from .solution import FEAS_TOL, CheckMaps, OCPSolution, violation
+from .transcription import Layout, stage_assembled, stage_functions, sx_nlp
 
 _SQP = ("sqp", "fast")
 
@@ -90,6 +90,7 @@ class OCP:
         self._with_s, self._stage_g = lay.with_s, lay.stage_g
         self.nw, self.ng, self.np = lay.nw, lay.ng, lay.np
         self._bound10 = lay.bound10(design.d)
+        self._check = CheckMaps(problem, design.frame, self.N)
         opts = solver_options(backend, self.tol, self.max_iter, self.soft, lay.equality,
                               self.fast)
         if backend in _SQP:
@@ -116,8 +117,12 @@ class OCP:
                                         self.slack_weight)
 
     def _build_sqp(self, compile: bool | None, opts: dict[str, Any]) -> None:
-        gn = self.backend == "fast" and \
-            self.fast.get("hessian", "gauss-newton") == "gauss-newton"
+        hess = self.fast.get("hessian", FAST_DEFAULTS["hessian"])
+        # "auto": Gauss-Newton for the hard OCP; the exact Hessian for the soft OCP, whose
+        # multipliers of (10) reach the slack weight where (10) is relaxed, so that the
+        # dropped dynamics curvature (weighted by the large dynamics multipliers) matters
+        gn = self.backend == "fast" and (hess == "gauss-newton"
+                                         or (hess == "auto" and not self.soft))
         funs = stage_assembled(self._stages, self.layout, gauss_newton=gn)
         tag = f"ocp_{self.backend}{'_gn' if gn else ''}_" \
             + re.sub(r"\W", "_", self.problem.model.name)
@@ -346,7 +351,8 @@ class OCP:
         -------
         float
         """
-        return violation(self.problem, self.design, X, U, S, x, xd, self._bound10, self.soft)
+        return violation(self.problem, self.design, X, U, S, x, xd, self._bound10, self.soft,
+                         self._check)
 
 
 def design_key(design: Any) -> str:
@@ -370,6 +376,11 @@ def design_key(design: Any) -> str:
 _CACHE: dict[tuple[str, str, str, bool, str], OCP] = {}
 
 
+def _scenario_key(problem: Any) -> str:
+    """The scenario's sha256 (``Scenario.sha256``; the Problem is built from it alone)."""
+    return str(problem.scenario.sha256())
+
+
 def get_ocp(problem: Any, design: Any, backend: str = "ipopt", soft: bool = False,
             fast: dict[str, Any] | None = None) -> OCP:
     """The :class:`OCP` for ``(problem, design, backend, soft)``, built once per process.
@@ -389,7 +400,7 @@ def get_ocp(problem: Any, design: Any, backend: str = "ipopt", soft: bool = Fals
         Cached on content: the scenario's sha256, the design's data hash
         (:func:`design_key`), the backend, the soft flag and the levers.
     """
-    key = (problem.scenario.sha256(), design_key(design), str(backend), bool(soft),
+    key = (_scenario_key(problem), design_key(design), str(backend), bool(soft),
            json.dumps(fast or {}, sort_keys=True))
     ocp = _CACHE.get(key)
     if ocp is None:

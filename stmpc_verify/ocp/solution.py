@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from ..errors import ScenarioError
@@ -133,13 +134,16 @@ def _shift_stages(v: np.ndarray | None, sizes: tuple[int, ...], k: int) -> np.nd
 
 
 def violation(problem: Any, design: Any, X: np.ndarray, U: np.ndarray, S: np.ndarray,
-              x: np.ndarray, xd: np.ndarray, bound10: np.ndarray, soft: bool) -> float:
+              x: np.ndarray, xd: np.ndarray, bound10: np.ndarray, soft: bool,
+              maps: CheckMaps | None = None) -> float:
     """Largest violation of the OCP's constraints by ``(X, U, S)``, checked in numpy.
 
     Initial state, dynamics (``problem.step`` with ``w = 0``, paper eq. (7)), input bounds
-    (eq. (9)) and constraint (10) (``design.norm_P`` against ``bound10``, with the slacks ``S``
-    in soft mode); docs/math.md §4.  The dynamics of all ``N`` intervals are evaluated in one
-    call of ``problem.step`` mapped over the horizon (the same function, column-wise).
+    (eq. (9)) and constraint (10) (``||T(x_d) x_e||_P`` with the design's ``P`` and frame map,
+    against ``bound10``, with the slacks ``S`` in soft mode); docs/math.md §4.  The dynamics
+    of the ``N`` intervals and the frame matrices of the ``N`` nodes are evaluated by one call
+    each of ``problem.step`` and the model's frame map, mapped over the horizon (the same
+    functions, column-wise; :class:`CheckMaps`).
 
     Parameters
     ----------
@@ -156,6 +160,8 @@ def violation(problem: Any, design: Any, X: np.ndarray, U: np.ndarray, S: np.nda
     bound10 : (N,) array
         Right-hand side of (10) at ``j = 1..N``.
     soft : bool
+    maps : CheckMaps, optional
+        The mapped functions (built here if not given).
 
     Returns
     -------
@@ -164,29 +170,41 @@ def violation(problem: Any, design: Any, X: np.ndarray, U: np.ndarray, S: np.nda
     """
     N = U.shape[0]
     model = problem.model
-    stepN = _mapped_step(problem, N)
-    XN = np.asarray(stepN(X[:-1].T, U.T, np.zeros((model.nw, N))))
+    maps = maps or CheckMaps(problem, design.frame, N)
+    XN = np.asarray(maps.step(X[:-1].T, U.T, np.zeros((model.nw, N))))
     v = [float(np.abs(X[0] - x).max()), float(np.abs(X[1:].T - XN).max()),
          float(np.max(U - model.u_ub[None, :], initial=0.0)),
          float(np.max(model.u_lb[None, :] - U, initial=0.0))]
-    E = problem.errors.error(X[1:].T, xd[:, 1:]) if N else np.zeros((model.nx, 0))
-    for j in range(1, N + 1):
-        nrm = design.norm_P(problem, np.asarray(E[:, j - 1]).ravel(), xd[:, j])
-        allowed = bound10[j - 1] + (max(S[j - 1], 0.0) if soft else 0.0)
-        v.append(nrm - allowed)
+    E = np.asarray(problem.errors.error(X[1:].T, xd[:, 1:]), float)  # (nx, N)
+    if maps.frame is not None:
+        T = np.asarray(maps.frame(xd[:, 1:]))  # (nx, nx N): T(x_d(s_j)) side by side
+        nx = model.nx
+        E = np.stack([T[:, j * nx:(j + 1) * nx] @ E[:, j] for j in range(N)], axis=1)
+    q = np.einsum("ij,ik,kj->j", E, np.asarray(design.P, float), E)
+    nrm = np.sqrt(np.maximum(q, 0.0))
+    allowed = bound10 + (np.maximum(S, 0.0) if soft else 0.0)
+    v.append(float(np.max(nrm - allowed, initial=-np.inf)))
     if soft:
         v.append(float(np.max(-S, initial=0.0)))
     return float(max(max(v), 0.0)) if np.all(np.isfinite(v)) else float("inf")
 
 
-_MAPPED: dict[tuple[str, int], Any] = {}
+class CheckMaps:
+    """``problem.step`` and the model's frame map, mapped over the ``N`` nodes of a horizon,
+    for :func:`violation` (owned by the OCP that uses them).
 
+    Parameters
+    ----------
+    problem : Problem
+    frame : {"inertial", "reference"}
+    N : int
+    """
 
-def _mapped_step(problem: Any, N: int) -> Any:
-    """``problem.step`` mapped over ``N`` columns, cached on the scenario's content hash."""
-    key = (problem.scenario.sha256(), int(N))
-    f = _MAPPED.get(key)
-    if f is None:
-        f = problem.step.map(int(N))
-        _MAPPED[key] = f
-    return f
+    def __init__(self, problem: Any, frame: str, N: int) -> None:
+        self.step = problem.step.map(int(N))
+        self.frame = None
+        if frame != "inertial":
+            model = problem.model
+            xs = ca.SX.sym("x_d", model.nx)
+            fm = ca.Function("frame_map", [xs], [model.frame_map(xs)])
+            self.frame = fm.map(int(N))
