@@ -4,6 +4,9 @@ Usage::
 
     python benchmarks/ocp_solve.py [--steps 40] [--seed 0] [--noise 1e-3] [--json OUT]
 
+``--json OUT`` writes the summary, with ``backends.<name>.{median_ms, ipopt_over_this,
+max_du0}`` for comparisons between versions.
+
 The same sequence of OCPs is solved by every backend in the same run: a closed loop along the
 paper-case1 reference from ``x_d(0) + small error``, the measured state being the nominal RK4
 prediction under the reference (IPOPT) solution's first input plus a seeded random perturbation
@@ -13,14 +16,15 @@ warm-starts from its previous solution as it does by default (it does not shift)
 
 Terminal ingredients: the LQR Riccati ``P`` of the error system linearised at ``x_d(0)``
 (python-control), inertial frame, the scenario's ``d = 0.16``.  The paper's own diagonal ``P`` makes
-the hard OCP infeasible at ``t0`` (see ``tests/test_ocp.py`` and the H5 audit), so it is not
+the hard OCP infeasible at ``t0`` (see ``tests/ocp/test_core.py`` and the H5 audit), so it is not
 used for a timing sequence of hard solves.
 
-Printed: median and max solve time per backend (the wall time of the solver call), the
-ratio to IPOPT, the largest difference to IPOPT in the first input and the cost, where the fast
-backend's time goes (CasADi's timers), the fast backend alone on the same sequence (no other
-solver between its calls, warm caches), the do-mpc ratio (or why do-mpc could not run), and the
-H5 check at t0 with the paper's P for both paper cases (hard status, soft slack).
+Printed: median and max solve time per backend (the wall time of the solver call, the fast
+backend's IPOPT fallback included), the ratio to IPOPT, the largest difference to IPOPT in
+the first input and the cost, where the fast backend's time goes (CasADi's timers), each lever
+of the fast backend alone on the same sequence (no other solver between its calls, warm
+caches; ``LEVERS``), the do-mpc ratio (or why do-mpc could not run), and the H5 check at t0
+with the paper's P for both paper cases (hard status, soft slack).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ import numpy as np
 from stmpc_verify import load_problem
 from stmpc_verify.design import make_design
 from stmpc_verify.io import atomic_write_json
-from stmpc_verify.ocp import get_ocp
+from stmpc_verify.ocp import OCP, get_ocp
 from stmpc_verify.terminal import linearize_error
 
 #: Per-state scale of the measurement perturbation (x, y, psi, u, v, r).
@@ -50,6 +54,18 @@ def lqr_design(pb):  # noqa: ANN001,ANN201
     K, S, _ = control.lqr(A, B, pb.Q, pb.R)
     return make_design(pb, S, K, L=1.86, L_source="benchmark", frame="inertial",
                        label="lqr at x_d(0)")
+
+
+#: The fast backend's levers, each measured alone: (label, builder).
+LEVERS = [
+    ("sqp: exact Hessian, qrqp, compiled", lambda pb, des: get_ocp(pb, des, "sqp")),
+    ("sqp: exact Hessian, qrqp, CasADi VM", lambda pb, des: OCP(pb, des, "sqp", compile=False)),
+    ("fast: + caps/fallback, exact Hessian", lambda pb, des: get_ocp(
+        pb, des, "fast", fast={"hessian": "exact"})),
+    ("fast: + Gauss-Newton Hessian, CasADi VM",
+     lambda pb, des: OCP(pb, des, "fast", compile=False)),
+    ("fast (default)", lambda pb, des: get_ocp(pb, des, "fast")),
+]
 
 
 class DoMPC:
@@ -137,7 +153,7 @@ class DoMPC:
 def run(steps: int, seed: int, noise: float, with_dompc: bool) -> dict:
     pb = load_problem("paper-case1")
     des = lqr_design(pb)
-    backends = ["ipopt", "sqp", "fatrop"]
+    backends = ["ipopt", "sqp", "fast", "fatrop"]
     t_build = {}
     for be in backends:
         tic = time.perf_counter()
@@ -172,7 +188,9 @@ def run(steps: int, seed: int, noise: float, with_dompc: bool) -> dict:
             r["time"].append(s.solve_time)
             r["it"].append(s.iterations)
             r["ok"].append(s.success)
-            if be == "sqp":  # where the fast backend's time goes (CasADi's own timers)
+            if be == "ipopt":
+                r.setdefault("u0", []).append(s.u[0].copy())
+            if be == "fast":  # where the fast backend's time goes (CasADi's own timers)
                 st = ocps[be]._stats()
                 parts = {key[7:]: v for key, v in st.items()
                          if key.startswith("t_wall_") and isinstance(v, float)}
@@ -199,17 +217,28 @@ def run(steps: int, seed: int, noise: float, with_dompc: bool) -> dict:
         x = np.asarray(pb.step(x, ref.u[0], np.zeros(pb.model.nw))).ravel() \
             + noise * NOISE_SCALE * rng.uniform(-1.0, 1.0, pb.model.nx)
         t += pb.dt
-    # The same OCP sequence once more with the fast backend alone (no other solver between
-    # its calls, so caches stay warm), warm-started the same way.
-    alone, w = [], None
-    for xk, tk in seq:
-        s = ocps["sqp"].solve(xk, tk, warm=w)
-        w = s.shifted(1)
-        alone.append(s.solve_time)
-    return {"sqp_alone_median_ms": 1e3 * statistics.median(alone),
-            "sqp_alone_max_ms": 1e3 * max(alone),
+    # The same OCP sequence once more per lever of the fast backend, each alone (no other
+    # solver between its calls, so caches stay warm), warm-started the same way.
+    refs = rec["ipopt"]["u0"]
+    levers = {}
+    for name, make in LEVERS:
+        ocp = make(pb, des)
+        alone, du, ok, its, w = [], [], 0, [], None
+        for k, (xk, tk) in enumerate(seq):
+            s = ocp.solve(xk, tk, warm=w)
+            w = s.shifted(1)
+            alone.append(s.solve_time)
+            its.append(s.iterations)
+            ok += bool(s.success)
+            du.append(float(np.abs(s.u[0] - refs[k]).max()))
+        levers[name] = {"median_ms": 1e3 * statistics.median(alone),
+                        "max_ms": 1e3 * max(alone), "n_success": ok, "n": len(seq),
+                        "median_iterations": statistics.median(its), "max_du0": max(du)}
+    return {"fast_alone_median_ms": levers["fast (default)"]["median_ms"],
+            "fast_alone_max_ms": levers["fast (default)"]["max_ms"], "levers": levers,
             "scenario": "paper-case1", "design": des.label, "steps": len(rec["ipopt"]["time"]),
             "seed": seed, "noise": noise, "sqp_compiled": ocps["sqp"].compiled,
+            "fast_compiled": ocps["fast"].compiled,
             "build_seconds": t_build, "records": rec, "dompc_error": dompc_error,
             "dompc_requested": with_dompc}
 
@@ -218,7 +247,7 @@ def summarise(res: dict) -> dict:
     rec = res["records"]
     ip_med = statistics.median(rec["ipopt"]["time"])
     rows = {}
-    for be in ("ipopt", "sqp", "fatrop", "do-mpc"):
+    for be in ("ipopt", "sqp", "fast", "fatrop", "do-mpc"):
         r = rec[be]
         if not r["time"]:
             continue
@@ -256,35 +285,40 @@ def main(argv: list[str] | None = None) -> int:
         dj = "-" if r["max_dcost"] is None else f"{r['max_dcost']:.2e}"
         print(f"{be:8s} {r['median_ms']:10.3f} {r['max_ms']:9.3f} {r['ipopt_over_this']:8.1f} "
               f"{it:>6s} {r['n_success']:>3d}/{r['n']:<3d} {r['max_du0']:10.2e} {dj:>10s}")
-    if "do-mpc" in rows and "sqp" in rows:
-        ratio = rows["do-mpc"]["median_ms"] / rows["sqp"]["median_ms"]
-        print(f"do-mpc (IPOPT, its own MX transcription, wall time of make_step) / sqp: "
+    if "do-mpc" in rows and "fast" in rows:
+        ratio = rows["do-mpc"]["median_ms"] / rows["fast"]["median_ms"]
+        print(f"do-mpc (IPOPT, its own MX transcription, wall time of make_step) / fast: "
               f"{ratio:.1f}x; |du0| of do-mpc is against our IPOPT")
     if res["dompc_requested"] and res["dompc_error"]:
         print(f"do-mpc could not be run: {res['dompc_error']}")
     elif not res["dompc_requested"]:
         print("do-mpc: skipped (--no-dompc)")
-    parts = res["records"]["sqp"].get("parts")
+    parts = res["records"]["fast"].get("parts")
     if parts:
         keys = [k for k in parts[0] if statistics.median(p.get(k, 0.0) for p in parts) > 0]
-        print("sqp time per solve, median over the sequence (ms): " + ", ".join(
+        print("fast time per solve, median over the sequence (ms): " + ", ".join(
             f"{k} {1e3 * statistics.median(p.get(k, 0.0) for p in parts):.3f}" for k in keys))
-    print(f"sqp alone on the same sequence: median {res['sqp_alone_median_ms']:.3f} ms, max "
-          f"{res['sqp_alone_max_ms']:.3f} ms")
-    targets = rows.get("sqp")
+    ip = rows["ipopt"]["median_ms"]
+    print("levers, each alone on the same sequence (IPOPT/x against IPOPT's median above):")
+    print(f"  {'configuration':<44s} {'median ms':>9s} {'max ms':>8s} {'IPOPT/x':>8s} "
+          f"{'iters':>5s} {'ok':>6s} {'max|du0|':>9s}")
+    for name, lv in res["levers"].items():
+        print(f"  {name:<44s} {lv['median_ms']:9.3f} {lv['max_ms']:8.3f} "
+              f"{ip / lv['median_ms']:8.1f} {lv['median_iterations']:5.0f} "
+              f"{lv['n_success']:>2d}/{lv['n']:<3d} {lv['max_du0']:9.1e}")
+    targets = rows.get("fast")
     if targets:
-        print(f"targets (sqp): >= 10x faster than IPOPT: {targets['ipopt_over_this'] >= 10} "
-              f"({targets['ipopt_over_this']:.1f}x); median <= 0.5 ms: "
-              f"{targets['median_ms'] <= 0.5} ({targets['median_ms']:.3f} ms); same solution "
-              f"to 1e-6 (first input): {targets['max_du0'] <= 1e-6} "
-              f"({targets['max_du0']:.1e})")
+        alone = ip / res["fast_alone_median_ms"]
+        print(f"targets (fast): >= 50x IPOPT: interleaved {targets['ipopt_over_this']:.1f}x, "
+              f"alone {alone:.1f}x; same first input to 1e-6: "
+              f"{targets['max_du0'] <= 1e-6} ({targets['max_du0']:.1e})")
     print("H5 at t0 (paper's P, d = 0.16, cold start from x0 of the scenario):")
     for case in ("paper-case1", "paper-case2"):
         pb = load_problem(case)
         des = make_design(pb, pb.P_given, np.zeros((pb.model.nu, pb.model.nx)), L=1.86,
                           L_source="paper", label="paper P")
         parts = []
-        for be in ("ipopt", "sqp"):
+        for be in ("ipopt", "sqp", "fast"):
             hard = get_ocp(pb, des, be).solve(pb.x0, 0.0)
             soft = get_ocp(pb, des, be, soft=True).solve(pb.x0, 0.0)
             parts.append(f"{be}: hard {hard.status} (success {hard.success}), soft success "
@@ -292,7 +326,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {case}: " + "; ".join(parts))
     if a.json:
         atomic_write_json(a.json, {k: v for k, v in res.items() if k != "records"}
-                          | {"summary": rows})
+                          | {"summary": rows}
+                          | {"backends": {be: {k: r[k] for k in ("median_ms", "ipopt_over_this",
+                                                                "max_du0")}
+                                          for be, r in rows.items()}})
     return 0
 
 

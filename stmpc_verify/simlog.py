@@ -102,7 +102,7 @@ class SimLog:
                    u_d=np.full((m, nu), nan), w=np.full((m, nw), nan), V=np.full(m, nan),
                    trigger=np.zeros(m, bool), sample=np.zeros(m, bool),
                    mode=np.zeros(m, np.int8), e_sample=np.full(m, nan),
-                   solver_status=np.full(m, "", dtype="<U64"), solve_time=np.full(m, nan),
+                   solver_status=np.full(m, "", dtype="<U160"), solve_time=np.full(m, nan),
                    iterations=np.full(m, -1, np.int64), slack=np.full(m, nan),
                    soft=np.zeros(m, bool), failed=np.zeros(m, bool), meta=dict(meta))
 

@@ -230,7 +230,7 @@ class Controller:
                 ssol = run(True, warm, True)
                 used = ssol if ssol.success else None
         log.trigger[j] = True
-        log.solver_status[j] = "|".join(parts)[:64]
+        log.solver_status[j] = "|".join(parts)[:160]
         log.solve_time[j] = cost[0]
         log.iterations[j] = cost[1]
         if used is None:

@@ -1,4 +1,4 @@
-"""Tests of the OCP of paper eqs. (6)-(10) (spec sec. 4, 8): :mod:`stmpc_verify.ocp`.
+"""Tests of the OCP of paper eqs. (6)-(10) (docs/math.md §4, §8): :mod:`stmpc_verify.ocp`.
 
 Every check of a returned solution is recomputed here in numpy from the problem's own pieces
 (``problem.step``, ``problem.error``, ``design.norm_P``, the scenario's Q and R), not taken from
@@ -209,3 +209,41 @@ def test_sqp_stagewise_derivatives_equal_casadi_ad():
     H = np.array(ad_H(w, pv, 0.7, lam))
     H2 = np.array(fn["hess_lag"](w, pv, 0.7, lam))
     np.testing.assert_allclose(H2, H, rtol=1e-9, atol=1e-7 * np.abs(H).max())
+
+
+def test_fast_backend_solves_like_ipopt_and_is_rechecked():
+    pb, des = _problem(), _lqr_design()
+    x0 = pb.reference.state(0.0) + SMALL_ERROR
+    ref = get_ocp(pb, des, "ipopt").solve(x0, 0.0)
+    sol = get_ocp(pb, des, "fast").solve(x0, 0.0)
+    assert sol.success and sol.backend == "fast" and sol.fallback_from is None, sol.status
+    _check_solution(pb, des, sol, x0)
+    np.testing.assert_allclose(sol.u[0], ref.u[0], rtol=1e-7, atol=1e-6)
+    assert sol.cost == pytest.approx(_numpy_cost(pb, des, sol), rel=1e-9)
+
+
+def test_fast_backend_falls_back_to_ipopt_when_it_fails():
+    """A fast solve capped at one SQP iteration cannot converge from a cold guess: it must
+    be re-solved by IPOPT, say so in its status, and give IPOPT's solution."""
+    pb, des = _problem(), _lqr_design()
+    x0 = pb.reference.state(0.0) + SMALL_ERROR
+    capped = OCP(pb, des, "fast", fast={"max_iter": 1})
+    alone = capped.solve(x0, 0.0, fallback=False)
+    assert not alone.success and alone.fallback_from is None
+    sol = capped.solve(x0, 0.0)
+    assert sol.success and sol.backend == "ipopt" and sol.fallback_from == "fast"
+    assert sol.status.startswith("fast:") and ">ipopt:" in sol.status
+    ref = get_ocp(pb, des, "ipopt").solve(x0, 0.0)
+    np.testing.assert_allclose(sol.u, ref.u, rtol=0, atol=1e-9)
+    _check_solution(pb, des, sol, x0)
+
+
+def test_ocp_cache_is_keyed_on_content_not_identity():
+    pb, des = _problem(), _lqr_design()
+    same = Design.from_data(des.to_data())  # another object, the same data
+    assert same is not des
+    assert get_ocp(pb, des, "ipopt") is get_ocp(pb, same, "ipopt")
+    other = make_design(pb, des.P, des.K, L=1.86, L_source="test", frame="inertial",
+                        d=0.5 * des.d)
+    assert get_ocp(pb, other, "ipopt") is not get_ocp(pb, des, "ipopt")
+    assert get_ocp(pb, des, "fast") is not get_ocp(pb, des, "sqp")
