@@ -22,6 +22,8 @@ from scipy.special import lambertw
 
 BoundForm = Literal["gronwall", "paper-literal", "paper-linexp"]
 BOUND_FORMS: tuple[str, ...] = ("gronwall", "paper-literal", "paper-linexp")
+#: Bound forms whose growth constant is the log-norm ``mu`` instead of ``L`` (Design.growth).
+LOGNORM_FORMS: tuple[str, ...] = ()
 
 
 def w_bar(P: np.ndarray, eta: float, basis: np.ndarray | None = None) -> float:

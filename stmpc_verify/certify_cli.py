@@ -19,6 +19,32 @@ from .cli import EXIT_NOT_CERTIFIED, EXIT_OK, command
 from .errors import ScenarioError
 
 
+def stage_printer(quiet: bool = False):  # noqa: ANN201 - returns the certify progress callback
+    """The progress display of ``certify``: a rich spinner per stage when stderr is a terminal
+    (a "done" line for stages over 1 s); nothing with ``quiet`` or without a terminal."""
+    if quiet:
+        return None
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    if not console.is_terminal:
+        return None
+    status: dict[str, object] = {}
+
+    def progress(stage: str, text: str, seconds: float | None) -> None:
+        if seconds is None:
+            status["s"] = console.status(f"[bold]{stage}[/]: {text}", spinner="dots")
+            status["s"].__enter__()  # type: ignore[attr-defined]
+            return
+        s = status.pop("s", None)
+        if s is not None:
+            s.__exit__(None, None, None)  # type: ignore[attr-defined]
+        if seconds > 1.0:
+            console.print(f"  [green]done[/] {stage:<13} {seconds:6.1f} s  {text}")
+
+    return progress
+
+
 def _cfg_certify(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="built-in name or path to a scenario .toml")
     p.add_argument("--out", type=Path, default=None,
@@ -33,7 +59,7 @@ def _run_certify(args: argparse.Namespace) -> int:
 
     if args.seed is not None and args.seed < 0:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
-    cert = certify(args.scenario, seed=args.seed, show_progress=False if args.quiet else None)
+    cert = certify(args.scenario, seed=args.seed, progress=stage_printer(args.quiet))
     json_dir = args.out if args.out is not None else Path("certificates")
     rep_dir = args.out if args.out is not None else Path("reports")
     path, pages = write_outputs(cert, json_dir, rep_dir)
@@ -70,7 +96,8 @@ def _cfg_audit(p: argparse.ArgumentParser) -> None:
 def _run_audit(args: argparse.Namespace) -> int:
     from .certify import AUDIT_CASES, run_audit
 
-    run_audit(args.certificates, args.reports, tuple(args.case or AUDIT_CASES))
+    run_audit(args.certificates, args.reports, tuple(args.case or AUDIT_CASES),
+              progress=stage_printer())
     return EXIT_OK
 
 

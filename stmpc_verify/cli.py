@@ -51,9 +51,11 @@ def _cfg_show(p: argparse.ArgumentParser) -> None:
 
 
 def _run_show(args: argparse.Namespace) -> int:
+    from .problem import build
     from .scenario import load_scenario
 
     sc = load_scenario(args.scenario)
+    build(sc)  # the model-dependent checks: a scenario that cannot be built is not shown
     if args.json:
         print(json.dumps(sc.to_data(), indent=2))
     else:

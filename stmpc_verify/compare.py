@@ -45,6 +45,18 @@ def run_compare(problem: Problem, design: Design, *, controllers: tuple[str, ...
                 ) -> tuple[dict[str, Any], dict[str, SimResult]]:
     """Run every controller on the same plant / disturbance and collect ``compare.json``.
 
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+        The design every controller uses (terminal ingredients, trigger constants).
+    controllers : tuple of str
+        Controllers to run (default: all four, in the paper's order).
+    duration, eta, seed, backend : optional
+        As for :func:`stmpc_verify.simulate.simulate`.
+    progress : callable, optional
+        ``progress(controller, j, n)`` after each plant step.
+
     Returns
     -------
     (dict, dict)

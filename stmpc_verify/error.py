@@ -66,14 +66,106 @@ class ErrorSystem:
         return e
 
     def frame_matrix(self, x_d: np.ndarray) -> np.ndarray:
-        """``T(x_d)`` with ``e_ref = T x_e`` (identity if the model has no frame map)."""
-        if self.model.frame_map is None:
-            raise ScenarioError("terminal.frame", f"model {self.model.name!r} defines no "
-                                "reference-frame map; use frame = 'inertial'")
-        return np.array(ca.DM(self.model.frame_map(ca.DM(x_d))))
+        """``T(x_d)`` with ``e_ref = T x_e`` (:class:`ErrorFrame`; needs the model's frame
+        map)."""
+        return ErrorFrame(self.model, "reference").matrix(x_d)
 
     def to_frame(self, x_e: np.ndarray, x_d: np.ndarray, frame: Frame) -> np.ndarray:
-        """Express an inertial error in the chosen frame."""
-        if frame == "inertial":
+        """Express an inertial error in the chosen frame (:class:`ErrorFrame`)."""
+        return ErrorFrame(self.model, frame).apply(x_e, x_d)
+
+class ErrorFrame:
+    """The map from the inertial error to the design-frame error, ``e = T(x_d) x_e``
+    (docs/math.md §3, "Frame remark"): the one implementation used by the OCP, the trigger,
+    the simulator, the terminal system and the Lipschitz sets.
+
+    ``T`` is the model's ``frame_map`` for ``kind = "reference"`` (orthogonal, so
+    ``T^{-1} = T^T``) and the identity for ``"inertial"``.
+
+    Parameters
+    ----------
+    model : Model
+        The model; needs ``frame_map`` for ``kind = "reference"``.
+    kind : {"inertial", "reference"}
+        The frame.
+
+    Raises
+    ------
+    ScenarioError
+        ``terminal.frame``: the reference frame was asked of a model without a frame map.
+    """
+
+    def __init__(self, model: Model, kind: Frame) -> None:
+        if kind not in ("inertial", "reference"):
+            raise ScenarioError("terminal.frame", f"unknown frame {kind!r} "
+                                "(known: inertial, reference)")
+        if kind == "reference" and model.frame_map is None:
+            raise ScenarioError("terminal.frame", f"model {model.name!r} defines no "
+                                "reference-frame map; use frame = 'inertial'")
+        self.model = model
+        self.kind = kind
+        self._rows: ca.Function | None = None
+
+    @property
+    def inertial(self) -> bool:
+        """True for the identity map."""
+        return self.kind == "inertial"
+
+    # -- symbolic ---------------------------------------------------------------------------
+    def matrix_sx(self, x_d):  # noqa: ANN001,ANN201 - CasADi
+        """Symbolic ``T(x_d)``."""
+        if self.inertial:
+            return ca.SX.eye(self.model.nx)
+        return self.model.frame_map(x_d)
+
+    def apply_sx(self, x_e, x_d):  # noqa: ANN001,ANN201 - CasADi
+        """Symbolic ``T(x_d) x_e``."""
+        if self.inertial:
+            return x_e
+        return ca.mtimes(self.model.frame_map(x_d), x_e)
+
+    def rate_sx(self, x_d, x_d_dot):  # noqa: ANN001,ANN201 - CasADi
+        """Symbolic ``dT/dt = (dT/dx_d) x_d_dot`` for a symbol ``x_d`` moving at ``x_d_dot``."""
+        nx = self.model.nx
+        if self.inertial:
+            return ca.SX.zeros(nx, nx)
+        T = self.model.frame_map(x_d)
+        return ca.reshape(ca.jtimes(ca.vec(T), x_d, x_d_dot), nx, nx)
+
+    def rate_along_sx(self, x_d_expr, t):  # noqa: ANN001,ANN201 - CasADi
+        """Symbolic ``d/dt T(x_d(t))`` for an expression ``x_d(t)`` in the symbol ``t``."""
+        nx = self.model.nx
+        if self.inertial:
+            return ca.SX.zeros(nx, nx)
+        T = self.model.frame_map(x_d_expr)
+        return ca.reshape(ca.jacobian(ca.vec(T), t), nx, nx)
+
+    # -- numeric ----------------------------------------------------------------------------
+    def matrix(self, x_d: np.ndarray) -> np.ndarray:
+        """``T(x_d)`` as an array."""
+        if self.inertial:
+            return np.eye(self.model.nx)
+        return np.array(ca.DM(self.model.frame_map(ca.DM(np.asarray(x_d, float)))))
+
+    def apply(self, x_e: np.ndarray, x_d: np.ndarray) -> np.ndarray:
+        """``T(x_d) x_e`` for one error vector."""
+        if self.inertial:
             return np.asarray(x_e, float)
-        return self.frame_matrix(x_d) @ np.asarray(x_e, float)
+        return self.matrix(x_d) @ np.asarray(x_e, float)
+
+    def inverse(self, e: np.ndarray, x_d: np.ndarray) -> np.ndarray:
+        """``x_e = T(x_d)^T e`` (``T`` is orthogonal)."""
+        if self.inertial:
+            return np.asarray(e, float)
+        return self.matrix(x_d).T @ np.asarray(e, float)
+
+    def apply_rows(self, X_e: np.ndarray, X_d: np.ndarray) -> np.ndarray:
+        """Row-wise ``T(x_d_j) x_e_j`` for ``(k, nx)`` arrays (one CasADi map, built once)."""
+        if self.inertial:
+            return np.asarray(X_e, float)
+        if self._rows is None:
+            xd = ca.SX.sym("x_d", self.model.nx)
+            xe = ca.SX.sym("x_e", self.model.nx)
+            self._rows = ca.Function("frame_err", [xe, xd], [self.apply_sx(xe, xd)])
+        X_e = np.asarray(X_e, float)
+        return np.asarray(self._rows.map(X_e.shape[0])(X_e.T, np.asarray(X_d, float).T)).T

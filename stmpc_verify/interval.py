@@ -28,10 +28,14 @@ An operation without a sound rule raises :class:`UnsupportedOperationError` when
 is compiled; a box that leaves an operation's domain (``sqrt`` or ``log`` of a possibly
 negative number, a complex power) raises :class:`IntervalDomainError`.  No enclosure is ever
 guessed.  Endpoints are converted back to ``float`` rounded outward (floor / ceiling).
+
+Size: over 400 lines because it is one interpreter: the operation table and its compiler
+belong together, and every rule is a few lines next to its neighbours.
 """
 
 from __future__ import annotations
 
+import hashlib
 import operator
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -368,19 +372,20 @@ def _ceil(v) -> float:  # noqa: ANN001
     return float("nan") if x != x else x
 
 
-_CACHE: OrderedDict[int, tuple[ca.Function, IntervalProgram]] = OrderedDict()
+_CACHE: OrderedDict[str, IntervalProgram] = OrderedDict()
 _CACHE_SIZE = 128
 
 
 def compile_interval(f: ca.Function) -> IntervalProgram:
-    """The :class:`IntervalProgram` of ``f``, compiled once per function object (LRU cache)."""
-    key = id(f)
+    """The :class:`IntervalProgram` of ``f``, compiled once per function *content* (LRU cache
+    keyed by the sha256 of ``f.serialize()``, so equal functions share one program)."""
+    key = hashlib.sha256(f.serialize().encode()).hexdigest()
     hit = _CACHE.get(key)
-    if hit is not None and hit[0] is f:
+    if hit is not None:
         _CACHE.move_to_end(key)
-        return hit[1]
+        return hit
     prog = IntervalProgram(f)
-    _CACHE[key] = (f, prog)  # keeps f alive, so its id is not reused while cached
+    _CACHE[key] = prog
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return prog

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+import numpy as np
 
 
 def _publish(tmp: str, path: Path) -> None:
@@ -58,3 +61,37 @@ def atomic_write_with(path: str | Path, writer: Callable[[Path], None]) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def to_jsonable(obj: Any, nonfinite: Literal["keep", "none", "string"] = "keep",
+                str_keys: bool = False) -> Any:
+    """Plain JSON data from nested dicts, lists, tuples, numpy arrays and numpy scalars.
+
+    Parameters
+    ----------
+    obj : Any
+        The data.
+    nonfinite : {"keep", "none", "string"}
+        What a non-finite float becomes: kept as it is, ``None``, or ``"inf"`` / ``"-inf"``
+        (NaN becomes ``None`` then).
+    str_keys : bool
+        Turn every dictionary key into a string.
+
+    Returns
+    -------
+    Any
+    """
+    if isinstance(obj, dict):
+        return {(str(k) if str_keys else k): to_jsonable(v, nonfinite, str_keys)
+                for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v, nonfinite, str_keys) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist(), nonfinite, str_keys)
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj) and nonfinite != "keep":
+        if nonfinite == "none" or math.isnan(obj):
+            return None
+        return "inf" if obj > 0 else "-inf"
+    return obj

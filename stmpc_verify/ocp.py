@@ -223,7 +223,7 @@ def _stage_functions(problem: Problem, design: Design) -> _Stages:
     ue = u - ud
     l = dt * (ca.bilin(ca.DM(problem.Q), e, e) + ca.bilin(ca.DM(problem.R), ue, ue))
     Pm = ca.reshape(pv, nx, nx)
-    ef = e if design.frame == "inertial" else ca.mtimes(model.frame_map(xd), e)
+    ef = problem.frame(design.frame).apply_sx(e, xd)
     c = ca.bilin(Pm, ef, ef)
     return _Stages(
         F=ca.Function("F", [x, u], [xn]),

@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .disturbance import Disturbance
-from .error import ErrorSystem
+from .error import ErrorFrame, ErrorSystem
 from .errors import ScenarioError
 from .integrate import rk4_function
 from .models import Model, load_model
@@ -78,6 +78,39 @@ class Problem:
         """RK4 over one plant step (spec sec. 8: h = 0.01 s), ``(x, u, w) -> x+``."""
         return rk4_function(self.model, self.scenario.simulation.plant_step, 1)
 
+    def rollout(self, x0: np.ndarray, U: np.ndarray, grid: str = "control") -> np.ndarray:
+        """Nominal (``w = 0``) states under the piecewise-constant inputs ``U`` (one row per
+        control period, held over it).
+
+        Parameters
+        ----------
+        x0 : ndarray
+            Initial state.
+        U : (N, nu) ndarray
+            Inputs, one per control period.
+        grid : {"control", "plant"}
+            ``"control"``: one :attr:`step` per row, ``N + 1`` states; ``"plant"``:
+            :attr:`plant_step` on the plant grid, ``N * dt / h + 1`` states.
+
+        Returns
+        -------
+        ndarray
+            States as rows.
+        """
+        w0 = np.zeros(self.model.nw)
+        if grid == "control":
+            step, per = self.step, 1
+        elif grid == "plant":
+            step = self.plant_step
+            per = int(round(self.dt / self.scenario.simulation.plant_step))
+        else:
+            raise ValueError(f"grid must be 'control' or 'plant', got {grid!r}")
+        xs = [np.asarray(x0, float).ravel()]
+        for u in np.atleast_2d(U):
+            for _ in range(per):
+                xs.append(np.asarray(step(xs[-1], u, w0)).ravel())
+        return np.array(xs)
+
     def disturbance(self, seed: int | None = None, eta: float | None = None) -> Disturbance:
         """The scenario's disturbance profile (seeded), optionally at another ``eta``."""
         ds = self.scenario.disturbance
@@ -86,6 +119,14 @@ class Problem:
             direction=None if ds.direction is None else tuple(ds.direction),
             seed=self.scenario.seed if seed is None else seed,
             n_modes=ds.n_modes, max_frequency=ds.max_frequency)
+
+    def frame(self, kind: str) -> ErrorFrame:
+        """The :class:`~stmpc_verify.error.ErrorFrame` of ``kind`` (built once per problem)."""
+        key = ("frame", kind)
+        hit = self._cache.get(key)
+        if hit is None:
+            hit = self._cache[key] = ErrorFrame(self.model, kind)  # type: ignore[arg-type]
+        return hit
 
     def error(self, x: np.ndarray, t: float | np.ndarray) -> np.ndarray:
         """Tracking error ``x - x_d(t)`` with wrapped angles."""
@@ -102,6 +143,16 @@ def _path(sc: Scenario, t: ca.SX) -> ca.SX:
 
 def build(sc: Scenario) -> Problem:
     """Build the :class:`Problem` of a scenario, checking everything that needs the model.
+
+    Parameters
+    ----------
+    sc : Scenario
+        A structurally validated scenario (:func:`stmpc_verify.scenario.load_scenario`).
+
+    Returns
+    -------
+    Problem
+        Model, reference, error system, weights and discretisations, built once.
 
     Raises
     ------
@@ -152,7 +203,17 @@ def build(sc: Scenario) -> Problem:
 
 
 def load_problem(ref: str) -> Problem:
-    """Load a scenario (built-in name or path) and build its problem."""
+    """Load a scenario (built-in name or path) and build its problem.
+
+    Parameters
+    ----------
+    ref : str
+        A built-in scenario name or a path to a ``.toml`` / ``.json`` file.
+
+    Returns
+    -------
+    Problem
+    """
     from .scenario import load_scenario
 
     return build(load_scenario(ref))

@@ -12,7 +12,7 @@ figures ``path.png``, ``states.png``, ``errors.png``, ``inputs.png``, ``interval
 also keeps every controller's log and summary under ``DIR/<controller>/``.
 
 The design comes from ``--certificate`` (``quantities.design`` of a certificate issued for the
-same resolved scenario) or else from :func:`stmpc_verify.design.design_from_scenario`.
+same resolved scenario) or else from :func:`stmpc_verify.offline.design.design_from_scenario`.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def load_run_problem(args: argparse.Namespace) -> Problem:
 def load_design(problem: Problem, certificate: str | None) -> Design:
     """Design from a certificate (checked against the scenario's sha256) or computed."""
     if certificate is None:
-        from .design import design_from_scenario
+        from .offline.design import design_from_scenario
 
         return design_from_scenario(problem)
     from .certificate import load_certificate

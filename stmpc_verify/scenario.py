@@ -1,10 +1,15 @@
 """Scenario files: TOML validated into typed, hashable objects (pydantic).
 
 A scenario argument is everywhere either a built-in name (``paper-case1``) or a path to a
-``.toml`` (or ``.json``) file.  :func:`load_scenario` parses and validates it *fully*: the
-structure (unknown keys, types, NaN/inf, signs) by pydantic, and the parts that need the model
-(shapes, positive definiteness, the horizon grid, the path) by :func:`stmpc_verify.problem.build`.
-Every failure is a :class:`~stmpc_verify.errors.ScenarioError` naming the field.
+``.toml`` (or ``.json``) file.  :func:`load_scenario` parses and validates its structure
+(unknown keys, types, NaN/inf, signs, the horizon grid) by pydantic; the parts that need the
+model (shapes, positive definiteness, the path's speed) are checked once, by
+:func:`stmpc_verify.problem.build`, which every command calls before using a scenario. This
+module builds nothing and imports nothing that does. Every failure is a
+:class:`~stmpc_verify.errors.ScenarioError` naming the field.
+
+Size: over 400 lines because the schema is one pydantic model tree (one class per table) whose
+validators refer to each other; splitting it would scatter the field documentation.
 """
 
 from __future__ import annotations
@@ -343,15 +348,14 @@ def _first_error(exc: ValidationError) -> ScenarioError:
 
 
 def scenario_from_data(data: dict[str, Any], source: str = "<data>") -> Scenario:
-    """Validate plain data into a :class:`Scenario` (structure) and the built problem (model)."""
+    """Validate plain data into a :class:`Scenario`: structure, types, shapes and every rule
+    that needs no model. The checks that need the model (its dimensions, the reference's
+    speed, the frame map) run once, in :func:`stmpc_verify.problem.build`, which every
+    command calls before it uses a scenario; this module imports nothing that builds one."""
     try:
-        sc = Scenario.model_validate(data)
+        return Scenario.model_validate(data)
     except ValidationError as exc:
         raise _first_error(exc) from None
-    from .problem import build  # cross-checks that need the model
-
-    build(sc)
-    return sc
 
 
 def builtin_scenarios() -> dict[str, str]:
@@ -376,7 +380,23 @@ def _read_file(path: Path) -> dict[str, Any]:
 
 
 def load_scenario(ref: str | Path) -> Scenario:
-    """Load a scenario by built-in name or file path, fully validated."""
+    """Load a scenario by built-in name or file path, structurally validated (the
+    model-dependent checks run in :func:`stmpc_verify.problem.build`).
+
+    Parameters
+    ----------
+    ref : str or Path
+        A built-in scenario name (``stmpc-verify scenarios``) or a ``.toml`` / ``.json`` path.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        The name is neither built in nor a file, or the file is not a valid scenario.
+    """
     ref_s = str(ref)
     builtins = builtin_scenarios()
     if ref_s in builtins:

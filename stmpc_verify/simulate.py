@@ -46,12 +46,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .controllers import CONTROLLERS, RunContext, make_controller
-from .design import Design, make_design
+from .design import Design
 from .errors import ScenarioError, SolverError
+from .io import to_jsonable
 from .ocp import BACKENDS
 from .problem import Problem
 from .simlog import MODE_FALLBACK, SimLog
@@ -94,27 +94,6 @@ def check_options(problem: Problem, controller: str, duration: float | None,
     return dur, e, int(sd), be
 
 
-def design_with_eta(problem: Problem, design: Design, eta: float) -> Design:
-    """The same design (P, K, L, r, d, bound) with another declared ``eta`` (``w_bar`` re-derived
-    by :func:`stmpc_verify.design.make_design`); ``design`` itself if ``eta`` is unchanged.
-    Cached per ``(problem, design, eta)`` so the OCP built for it is reused."""
-    if eta == design.eta:
-        return design
-    key = (id(problem), id(design), float(eta))
-    hit = _ETA_DESIGNS.get(key)
-    if hit is not None and hit[0] is problem and hit[1] is design:
-        return hit[2]
-    new = make_design(problem, design.P, design.K, L=design.L, L_source=design.L_source,
-                      frame=design.frame, eta=eta, r=design.r, d=design.d, bound=design.bound,
-                      label=design.label)
-    new.extra.update({k: v for k, v in design.extra.items() if k != "T"})
-    _ETA_DESIGNS[key] = (problem, design, new)  # keeps the keys alive: ids stay unique
-    return new
-
-
-_ETA_DESIGNS: dict[tuple[int, int, float], tuple[Problem, Design, Design]] = {}
-
-
 def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
              duration: float | None = None, eta: float | None = None, seed: int | None = None,
              backend: str | None = None, progress: ProgressFn | None = None) -> SimResult:
@@ -131,13 +110,18 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
         Seconds (default ``simulation.duration``); a whole number of plant steps.
     eta : float, optional
         Disturbance bound of the plant (default ``disturbance.eta``); the design is re-derived
-        with it (:func:`design_with_eta`) so the trigger uses the same declared bound.
+        with it (:meth:`Design.with_eta`) so the trigger uses the same declared bound.
     seed : int, optional
         Seed of the disturbance realisation (default the scenario's ``seed``).
     backend : str, optional
         OCP backend (default ``solver.backend``).
     progress : callable, optional
         ``progress(j, n)`` after each plant step.
+
+    Returns
+    -------
+    SimResult
+        The per-step log, the summary (``summary.json``) and the design used.
 
     Raises
     ------
@@ -147,7 +131,7 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
         If the plant state leaves the finite numbers.
     """
     dur, eta_, seed_, be = check_options(problem, controller, duration, eta, seed, backend)
-    design = design_with_eta(problem, design, eta_)
+    design = design.with_eta(eta_)
     sc = problem.scenario
     h = sc.simulation.plant_step
     n = grid_steps(dur, h, "duration")
@@ -190,24 +174,10 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     return SimResult(log=log, summary=summary, design=design)
 
 
-_FRAME_FNS: dict[int, tuple[Any, ca.Function]] = {}
-
-
 def v_values(problem: Problem, design: Design, x_e: np.ndarray, x_d: np.ndarray) -> np.ndarray:
-    """``V = ||T(x_d) x_e||_P^2`` row-wise (``T = I`` for the inertial frame); vectorised with
-    one CasADi map of the model's frame map (built once per model)."""
-    if design.frame == "inertial":
-        E = x_e
-    else:
-        model = problem.model
-        hit = _FRAME_FNS.get(id(model))
-        if hit is None or hit[0] is not model:
-            xd = ca.SX.sym("x_d", model.nx)
-            xe = ca.SX.sym("x_e", model.nx)
-            fn = ca.Function("frame_err", [xe, xd], [ca.mtimes(model.frame_map(xd), xe)])
-            hit = (model, fn)
-            _FRAME_FNS[id(model)] = hit
-        E = np.asarray(hit[1].map(x_e.shape[0])(x_e.T, x_d.T)).T
+    """``V = ||T(x_d) x_e||_P^2`` row-wise (``T = I`` for the inertial frame), vectorised by
+    :meth:`stmpc_verify.error.ErrorFrame.apply_rows`."""
+    E = problem.frame(design.frame).apply_rows(x_e, x_d)
     return np.einsum("ij,jk,ik->i", E, design.P, E)
 
 
@@ -287,12 +257,4 @@ def summarize(log: SimLog, problem: Problem, design: Design, controller: str,
 def json_safe(obj: Any) -> Any:
     """Replace non-finite floats (e.g. ``delta_min = inf`` without disturbance) by ``None``
     so that summaries are strict JSON; numpy scalars become Python numbers."""
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+    return to_jsonable(obj, nonfinite="none")

@@ -123,7 +123,7 @@ def trigger_config(design: Design, *, delta_s: float, epsilon: float | None = No
     if tv and design.bound == "paper-literal":
         raise ScenarioError("trigger.threshold", "the time-varying threshold is defined for the "
                             "consistent forms only (gronwall, paper-linexp), not paper-literal")
-    return TriggerConfig(form=design.bound, theta=design.theta, L=design.L, wbar=design.wbar,
+    return TriggerConfig(form=design.bound, theta=design.theta, L=design.growth, wbar=design.wbar,
                          eta=design.eta, lam_max_P=design.lam_max_P, r=design.r, d=design.d,
                          T=design.T, delta_s=float(delta_s), T_steps=T_steps, epsilon=eps,
                          delta_min=dmin, time_varying=tv)

@@ -17,7 +17,7 @@ import pytest
 from stmpc_verify import load_problem
 from stmpc_verify.design import Design, make_design
 from stmpc_verify.problem import Problem, build
-from stmpc_verify.simulate import design_with_eta, simulate
+from stmpc_verify.simulate import simulate
 from tests.oracles import model_jacobians
 
 
@@ -78,7 +78,7 @@ def test_periodic_solves_every_control_period(case1) -> None:  # noqa: ANN001
 
 def test_stmpc_enters_terminal_set_without_disturbance(quiet) -> None:  # noqa: ANN001
     pb, des = quiet
-    des0 = design_with_eta(pb, des, 0.0)
+    des0 = des.with_eta(0.0)
     res = simulate(pb, des0, "stmpc", duration=3.0, eta=0.0)
     s, log = res.summary, res.log
     assert s["failures"] == 0 and s["soft_solves"] == 0

@@ -204,16 +204,13 @@ def test_case1_report_is_json_and_round_trips(case1):
     assert other.value("LP", "sampled") != smp.value
 
 
-def test_trigger_lipschitz_is_the_cached_sound_bound(case1):
-    L, label = trigger_lipschitz(case1, case1.P_given, "inertial")
-    assert "sound" in label and "NOT" not in label
+def test_trigger_lipschitz_is_the_sound_bound(case1):
+    L, evidence, label = trigger_lipschitz(case1, case1.P_given, "inertial")
+    assert "sound" in label and "NOT" not in label and evidence.value == "sound"
     rep = lipschitz_constants(case1, case1.P_given, "inertial")
     assert L == rep.value("LP", "sound")
     assert L >= rep.value("LP", "sampled")
-    assert trigger_lipschitz(case1, case1.P_given, "inertial") == (L, label)
-    from stmpc_verify.lipschitz import _TRIGGER_CACHE
-
-    assert any(k[1] == "inertial" for k in _TRIGGER_CACHE)
+    assert trigger_lipschitz(case1, case1.P_given, "inertial") == (L, evidence, label)
 
 
 def test_no_sound_rule_gives_a_labelled_estimate_not_a_bound():
@@ -224,8 +221,9 @@ def test_no_sound_rule_gives_a_labelled_estimate_not_a_bound():
     rep = lipschitz_constants(p, np.eye(1), "inertial")
     snd = rep.get("LP", "sound")
     assert snd.value is None and "OP_TANH" in snd.note
-    L, label = trigger_lipschitz(p, np.eye(1), "inertial")
+    L, evidence, label = trigger_lipschitz(p, np.eye(1), "inertial")
     assert "NOT a bound" in label and not label.startswith("sound")
+    assert evidence.value in ("extreme-value", "sampled")
     assert L in (rep.value("LP", "evt"), rep.value("LP", "sampled"))
     assert L >= rep.value("LP", "sampled")  # evt location >= the largest sample
     assert rep.value("LP", "sampled") <= 1.0  # sup |1 - tanh^2| = 1 at x = 0

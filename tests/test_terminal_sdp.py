@@ -142,8 +142,8 @@ def test_sdp_over_box_vertices_decreases_at_every_vertex() -> None:
     ({"terminal.box_halfwidth": [0.1] * 5}, r"terminal\.box_halfwidth: has 5 entries"),
 ])
 def test_box_vertices_bad_input(updates: dict, match: str) -> None:
-    from stmpc_verify import load_scenario
+    from stmpc_verify import build, load_scenario
     from stmpc_verify.errors import ScenarioError
 
-    with pytest.raises(ScenarioError, match=match):
-        load_scenario("paper-case1-computed").with_updates(updates)
+    with pytest.raises(ScenarioError, match=match):   # shapes need the model: build checks them
+        build(load_scenario("paper-case1-computed").with_updates(updates))

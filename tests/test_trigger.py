@@ -32,8 +32,9 @@ P = np.diag([10.0, 10.0, 1.0, 0.1, 0.1, 0.1])
 def make(bound: str = "gronwall", *, L: float = 1.86, eta: float = 0.05, r: float = 0.2,
          d: float = 0.16, T: float = 0.7, wbar: float | None = None) -> Design:
     wb = math.sqrt(10.0) * eta if wbar is None else wbar
-    return Design(P=P, K=np.zeros((3, 6)), frame="inertial", r=r, d=d, L=L, L_source="test",
-                  eta=eta, wbar=wb, bound=bound, extra={"T": T})
+    return Design(P=P, K=np.zeros((3, 6)), frame="inertial", r=r, d=d, T=T, L=L,
+                  L_evidence="sampled", L_source="test", eta=eta,
+                  wbar_gain=wb / eta if eta > 0 else 0.0, bound=bound)
 
 
 # spec sec. 5.1 / 5.2, written out independently

@@ -111,6 +111,33 @@ def h3_consistent(*, c_star: float, r: float, wbar: float,
 
 
 # -- H4 ------------------------------------------------------------------------------------------
+def kappa_reach(P: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Per input ``i``, ``max_{e^T P e <= 1} |K_i e| = sqrt(K_i P^{-1} K_i^T)``: the reach of the
+    local law on the unit P-ellipsoid (H4; docs/math.md §5.4). On ``X_r`` it scales with ``r``.
+    """
+    K = np.atleast_2d(np.asarray(K, float))
+    return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", K, np.linalg.inv(P), K), 0.0))
+
+
+def h4_radius(P: np.ndarray, K: np.ndarray, ud_max: np.ndarray, ud_min: np.ndarray,
+              u_lb: np.ndarray, u_ub: np.ndarray) -> tuple[float, np.ndarray]:
+    """Largest ``r`` for which H4 holds, given the extremes of the feed-forward over time:
+    ``min_i (min(u_ub,i - max_t u_d,i, min_t u_d,i - u_lb,i) / reach_i)`` (``0`` when the
+    feed-forward alone leaves the bounds; ``inf`` for an input the law does not move).
+
+    Returns
+    -------
+    (float, ndarray)
+        The radius and the per-input radii.
+    """
+    s = kappa_reach(P, K)
+    margin = np.minimum(np.asarray(u_ub, float) - ud_max, ud_min - np.asarray(u_lb, float))
+    with np.errstate(divide="ignore"):
+        per = np.where(s > 0, margin / np.where(s > 0, s, 1.0), np.inf)
+    per = np.where(margin < 0, 0.0, per)
+    return float(max(per.min(), 0.0)), per
+
+
 def h4_input_admissibility(*, tau_d: np.ndarray, K: np.ndarray, P: np.ndarray, r: float,
                            u_lb: np.ndarray, u_ub: np.ndarray, times: np.ndarray | None = None,
                            evidence: Evidence = Evidence.WORST_CASE,
@@ -122,8 +149,7 @@ def h4_input_admissibility(*, tau_d: np.ndarray, K: np.ndarray, P: np.ndarray, r
     (``(n_t, n_u)``); the value is the largest excess over the bounds (``<= 0`` holds).
     """
     tau_d = np.atleast_2d(np.asarray(tau_d, float))
-    K = np.atleast_2d(np.asarray(K, float))
-    s = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", K, np.linalg.inv(P), K), 0.0))
+    s = kappa_reach(P, K)
     hi = tau_d + r * s - np.asarray(u_ub, float)
     lo = np.asarray(u_lb, float) - (tau_d - r * s)
     excess = np.maximum(hi, lo)

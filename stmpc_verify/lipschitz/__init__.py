@@ -20,12 +20,14 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..design import ConstantEvidence
 from ..errors import ScenarioError
 from ..interval import UnsupportedOperationError
+from ..io import to_jsonable
 from ..problem import Problem
 from .norms import QUANTITIES, point_values, weighting
 from .sampled import draw_samples, evt_estimate
@@ -155,20 +157,7 @@ class LipschitzReport:
 
 
 def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.bool_ | bool):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating | float):
-        v = float(x)
-        return v if np.isfinite(v) else (None if np.isnan(v) else ("inf" if v > 0 else "-inf"))
-    return x
+    return to_jsonable(x, nonfinite="string", str_keys=True)
 
 
 def _check_frame(frame: str) -> None:
@@ -354,48 +343,67 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
 
 
 # -- the constant the trigger uses -------------------------------------------------------
+class TriggerConstant(NamedTuple):
+    """The trigger's Lipschitz constant: value, what backs it, and a readable label."""
 
-_TRIGGER_CACHE: dict[tuple[str, str, bytes, int], tuple[float, str]] = {}
+    value: float
+    evidence: ConstantEvidence
+    label: str
 
 
 def trigger_lipschitz(problem: Problem, P: np.ndarray, frame: str, *,
-                      seed: int | None = None) -> tuple[float, str]:
+                      seed: int | None = None) -> TriggerConstant:
     """The ``P``-norm Lipschitz constant ``L_P`` the trigger should use, and its label.
 
     The sound upper bound over the operating set (spec sec. 5.1: ``L = L_P``) when it can be
     had; otherwise the extreme-value estimate when its fit is good, else the sampled maximum
-    -- the label then says that it is **not** a bound.  Cached per process by scenario hash,
-    ``P``, frame and seed (default ``problem.scenario.seed``); pass the same ``seed`` as to
-    :func:`lipschitz_constants` to share its computation.
+    -- the label then says that it is **not** a bound.  Computed by
+    :func:`lipschitz_constants` (cached per process on the scenario hash, ``P``, frame and
+    seed, default ``problem.scenario.seed``) and :func:`trigger_constant_from_report`.
 
     Returns
     -------
-    (float, str)
-        ``L_P`` and a label such as ``"sound (interval B&B over reference-box, 1234 boxes)"``.
+    TriggerConstant
+        ``L_P``, its :class:`~stmpc_verify.design.ConstantEvidence`, and a label such as
+        ``"sound (interval B&B over reference-box, 1234 boxes)"``.
     """
     _check_frame(frame)
     wt = weighting(P, problem.model.nx)
     seed = problem.scenario.seed if seed is None else int(seed)
-    key = (problem.scenario.sha256(), frame, np.ascontiguousarray(wt.P).tobytes(), seed)
-    hit = _TRIGGER_CACHE.get(key)
-    if hit is not None:
-        return hit
-    rep = lipschitz_constants(problem, wt.P, frame, seed=seed)
+    return trigger_constant_from_report(lipschitz_constants(problem, wt.P, frame, seed=seed),
+                                        frame)
+
+
+def trigger_constant_from_report(rep: LipschitzReport, frame: str) -> TriggerConstant:
+    """The trigger's ``L_P`` from a computed :class:`LipschitzReport`: the sound bound over the
+    operating set when there is one, else the extreme-value estimate when its fit is good, else
+    the sampled maximum (the last two labelled as **not** bounds).
+
+    Parameters
+    ----------
+    rep : LipschitzReport
+        From :func:`lipschitz_constants`.
+    frame : str
+        The frame the report was computed in (for the label).
+
+    Returns
+    -------
+    TriggerConstant
+    """
     snd = rep.get("LP", "sound", "set")
     if snd.value is not None:
         d = snd.diagnostics
         smp = rep.value("LP", "sampled", "set")
-        out = (float(snd.value), f"sound (interval branch and bound over the "
-               f"{rep.operating_set['kind']}, {d['boxes_evaluated']} boxes, frame {frame}; "
-               f"sampled lower value {smp:.4g})")
-    else:
-        evt = rep.get("LP", "evt", "set")
-        smp = rep.get("LP", "sampled", "set")
-        if evt.value is not None and evt.diagnostics.get("fit_ok"):
-            out = (float(evt.value), f"evt estimate, NOT a bound (sound unavailable: "
-                   f"{snd.note}; frame {frame})")
-        else:
-            out = (float(smp.value), f"sampled maximum, NOT a bound (sound unavailable: "  # type: ignore[arg-type]
-                   f"{snd.note}; frame {frame})")
-    _TRIGGER_CACHE[key] = out
-    return out
+        return TriggerConstant(
+            float(snd.value), ConstantEvidence.SOUND,
+            f"sound (interval branch and bound over the {rep.operating_set['kind']}, "
+            f"{d['boxes_evaluated']} boxes, frame {frame}; sampled lower value {smp:.4g})")
+    evt = rep.get("LP", "evt", "set")
+    smp = rep.get("LP", "sampled", "set")
+    if evt.value is not None and evt.diagnostics.get("fit_ok"):
+        return TriggerConstant(float(evt.value), ConstantEvidence.EXTREME_VALUE,
+                               f"evt estimate, NOT a bound (sound unavailable: "
+                               f"{snd.note}; frame {frame})")
+    return TriggerConstant(float(smp.value), ConstantEvidence.SAMPLED,  # type: ignore[arg-type]
+                           f"sampled maximum, NOT a bound (sound unavailable: "
+                           f"{snd.note}; frame {frame})")

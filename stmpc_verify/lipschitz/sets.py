@@ -37,6 +37,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..error import ErrorFrame
 from ..errors import ScenarioError
 from ..interval import IntervalDomainError, interval_eval
 from ..problem import Problem
@@ -176,12 +177,9 @@ class MatrixFunction:
         if self.frame == "inertial":
             A = J
         else:
-            if m.frame_map is None:
-                raise ScenarioError("terminal.frame", f"model {m.name!r} defines no "
-                                    "reference-frame map; use frame = 'inertial'")
-            T = ca.SX(m.frame_map(xd))
-            xd_dot = m.f(xd, ud, w0)
-            Tdot = ca.reshape(ca.jtimes(ca.vec(T), xd, xd_dot), nx, nx)
+            fr = ErrorFrame(m, "reference")
+            T = ca.SX(fr.matrix_sx(xd))
+            Tdot = fr.rate_sx(xd, m.f(xd, ud, w0))
             A = Tdot @ T.T + T @ J @ T.T
             self._T = ca.Function("T", [xd], [T])
         self.fun = ca.Function(f"A_{self.kind.replace('-', '_')}_{self.frame}", [z, u, xd, ud], [A],
@@ -272,17 +270,16 @@ class ReferenceEnclosure:
         self.heading = problem.model.heading_index
         self.centred = {}
         for name, fun in (("x", self.xd_fun), ("u", self.ud_fun)):
-            key = (id(fun), name)
-            hit = _CENTRED_CACHE.get(key)
-            if hit is None or hit[0] is not fun:
+            key = ("centred-reference", name)   # owned by the problem: built once per problem
+            g = problem._cache.get(key)
+            if g is None:
                 tm = ca.SX.sym("t_m")
                 s = ca.SX.sym("s")
                 tau = ca.SX.sym("tau")
                 ds = ca.substitute(ca.jacobian(fun(tm), tm), tm, s)
                 g = ca.Function(f"centred_{name}", [tm, s, tau], [fun(tm) + ds * tau])
-                hit = (fun, g)
-                _CENTRED_CACHE[key] = hit
-            self.centred[name] = hit[1]
+                problem._cache[key] = g
+            self.centred[name] = g
         self._cache: dict[tuple[float, float], tuple[np.ndarray, ...]] = {}
 
     def _one(self, name: str, fun: ca.Function, t0: float, t1: float,
@@ -333,19 +330,14 @@ class ReferenceEnclosure:
         return hit
 
 
-_CENTRED_CACHE: dict[tuple[int, str], tuple[ca.Function, ca.Function]] = {}
-
-
-_MATRIX_CACHE: dict[tuple[int, str, str], tuple[Problem, MatrixFunction]] = {}
 
 
 def matrix_function(problem: Problem, kind: str, frame: str) -> MatrixFunction:
-    """The :class:`MatrixFunction` of a problem (built once per problem, kind and frame)."""
-    key = (id(problem), kind, frame)
-    hit = _MATRIX_CACHE.get(key)
-    if hit is not None and hit[0] is problem:
-        return hit[1]
-    mf = MatrixFunction(problem, kind, frame)
-    _MATRIX_CACHE[key] = (problem, mf)
+    """The :class:`MatrixFunction` of a problem (built once per problem, kind and frame, and
+    owned by the problem's cache)."""
+    key = ("matrix-function", kind, frame)
+    mf = problem._cache.get(key)
+    if mf is None:
+        mf = problem._cache[key] = MatrixFunction(problem, kind, frame)
     return mf
 

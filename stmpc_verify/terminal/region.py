@@ -41,6 +41,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ScenarioError
+from ..io import to_jsonable
 from ..problem import Problem
 from .system import TerminalSystem, terminal_system
 
@@ -101,16 +102,13 @@ def _ud_extremes(system: TerminalSystem, n_grid: int = 2001) -> tuple[np.ndarray
 def input_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray) -> dict[str, Any]:
     """Largest ``r`` with ``u_d(t) - K e`` admissible on ``{e^T P e <= r^2}`` (H4, closed form
     in the module docstring; asymmetric bounds handled per side)."""
+    from ..conditions.feasibility import h4_radius, kappa_reach
+
     P, _ = _chol(P)
-    K = np.atleast_2d(np.asarray(K, float))
-    s = np.sqrt(np.einsum("ij,jk,ik->i", K, np.linalg.inv(P), K))
     hi, lo = _ud_extremes(system)
-    margin = np.minimum(system.u_ub - hi, lo - system.u_lb)
-    with np.errstate(divide="ignore"):
-        per = np.where(s > 0, margin / np.where(s > 0, s, 1.0), np.inf)
-    per = np.where(margin < 0, 0.0, per)
-    return {"r_u": float(max(per.min(), 0.0)), "per_input": per.tolist(),
-            "gain_norms": s.tolist(), "feedforward_max": hi.tolist(),
+    r_u, per = h4_radius(P, K, hi, lo, system.u_lb, system.u_ub)
+    return {"r_u": r_u, "per_input": per.tolist(),
+            "gain_norms": kappa_reach(P, K).tolist(), "feedforward_max": hi.tolist(),
             "feedforward_min": lo.tolist(), "method": "closed-form, dense-t-grid"}
 
 
@@ -121,10 +119,11 @@ def input_admissibility(problem: Problem | TerminalSystem, P: np.ndarray, K: np.
     ``max_abs_input = max_{j, t, e in X_r} |u_d,j(t) - K_j e|``; ``margin`` is the smallest
     distance to the bounds (negative when violated).
     """
+    from ..conditions.feasibility import kappa_reach
+
     system = _as_system(problem, frame)
     P, _ = _chol(P)
-    K = np.atleast_2d(np.asarray(K, float))
-    s = float(r) * np.sqrt(np.einsum("ij,jk,ik->i", K, np.linalg.inv(P), K))
+    s = float(r) * kappa_reach(P, K)
     hi, lo = _ud_extremes(system)
     top, bot = hi + s, lo - s
     margin = float(np.minimum(system.u_ub - top, bot - system.u_lb).min())
@@ -424,15 +423,7 @@ class RegionResult:
 
 
 def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
+    return to_jsonable(obj)
 
 
 def _bisect(holds, r_hi: float, r_lo_frac: float = 1e-4, rel_tol: float = REL_TOL,

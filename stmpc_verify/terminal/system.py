@@ -174,11 +174,9 @@ def terminal_system(problem: Problem, frame: str | None = None) -> TerminalSyste
         rhs = problem.errors.f_e(e, u, n0, xd, ud)
         Qe = Q
     else:
-        if m.frame_map is None:
-            raise ScenarioError("terminal.frame", f"model {m.name!r} defines no reference-frame "
-                                "map; use frame = 'inertial'")
-        Tm = m.frame_map(xd)
-        Tdot = ca.reshape(ca.jacobian(ca.vec(Tm), t), m.nx, m.nx)
+        fr = problem.frame("reference")
+        Tm = fr.matrix_sx(xd)
+        Tdot = fr.rate_along_sx(xd, t)
         xe = ca.mtimes(Tm.T, e)
         rhs = ca.mtimes(Tdot, xe) + ca.mtimes(Tm, problem.errors.f_e(xe, u, n0, xd, ud))
         Qe = ca.mtimes([Tm, Q, Tm.T])

@@ -1,0 +1,177 @@
+"""The shipped audit (``stmpc-verify certify-audit``): every certificate and report under
+``certificates/`` and ``reports/``."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..certificate import Certificate
+from ..errors import ScenarioError, SolverError
+from ..problem import build
+from ..scenario import Scenario, load_scenario
+from .outputs import write_outputs
+from .pipeline import ProgressFn, certify
+
+# -- the shipped audit ------------------------------------------------------------------------
+AUDIT_CASES = ("paper-case1", "paper-case2")
+#: Further built-in scenarios of each case, certified as they are (``<case><suffix>``).
+AUDIT_EXTRA_SUFFIXES = ("-reach",)
+
+
+def certifiable_variant(cert: Certificate, base: Scenario) -> Scenario:
+    """A variant of a computed design that the conditions can certify, derived from its
+    certificate (spec sec. 5.5):
+
+    * ``alpha`` from the necessary condition of Assumption 3, ``alpha >= exp(-c* T / 2)``:
+      ``alpha = max(base alpha, exp(-c* T / 4))`` (so A3 holds once ``delta_min >= T / 2``);
+    * ``x0 = x_d(0)`` (start on the reference, where the OCP is feasible; the paper's ``x0``
+      is outside the OCP's reach with the computed ``P``, H5);
+    * ``eta`` is set afterwards to half of the resulting ``eta_max``.
+    Every change is recorded in the scenario's ``assumptions``.
+
+    Parameters
+    ----------
+    cert : Certificate
+        The certificate of ``base``.
+    base : Scenario
+        A ``-computed`` scenario.
+
+    Returns
+    -------
+    Scenario
+        Named ``<base>-certifiable``.
+    """
+    q = cert.quantities
+    T = float(q["T"])
+    alpha = max(float(base.terminal.alpha), math.exp(-float(q["c_star"]) * T / 4))  # type: ignore[arg-type]
+    problem = build(base)
+    x0 = np.asarray(problem.reference.state(0.0), float).ravel().tolist()
+    assumptions = dict(base.assumptions)
+    assumptions.update({
+        "terminal.alpha": f"chosen by the toolkit: exp(-c* T / 4) with c* = {q['c_star']:.4g} "
+                          "of the computed P, so that Assumption 3 can hold (paper: 0.8)",
+        "x0": "x_d(0): start on the reference (the paper's x0 is outside the OCP's reach "
+              "with the computed P, H5 fails there)",
+    })
+    return base.with_updates({"name": f"{base.name}-certifiable", "terminal.alpha": alpha,
+                              "terminal.d": None, "x0": x0, "assumptions": assumptions,
+                              "description": f"{base.description}; toolkit-chosen alpha, "
+                              "x0 on the reference, eta at half eta_max"})
+
+
+def at_half_eta(cert: Certificate, sc: Scenario) -> Scenario:
+    """``sc`` with ``disturbance.eta`` = half the closed-form ``eta_max`` of ``cert``.
+
+    Parameters
+    ----------
+    cert : Certificate
+        A certificate of ``sc`` (or of the same design).
+    sc : Scenario
+
+    Returns
+    -------
+    Scenario
+        With the change listed in ``assumptions``.
+    """
+    eta = cert.quantities.get("eta_max_closed_form")
+    if eta is None:
+        raise SolverError("audit", "no-eta", f"{cert.name}: no eta makes the closed-form "
+                          "conditions hold; no certifiable disturbance bound")
+    assumptions = dict(sc.assumptions)
+    assumptions["disturbance.eta"] = (f"half of eta_max = {eta:.6g} of the same design "
+                                      "(the largest eta for which every required check holds)")
+    return sc.with_updates({"disturbance.eta": float(eta) / 2, "assumptions": assumptions})
+
+
+def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("reports"),
+              cases: tuple[str, ...] = AUDIT_CASES, progress: ProgressFn | None = None
+              ) -> dict[str, Certificate]:
+    """Regenerate every shipped certificate and report (``stmpc-verify certify-audit``).
+
+    Per case: the paper's P (``<case>``), the toolkit's computed ingredients
+    (``<case>-computed``), the computed design made certifiable
+    (``<case>-computed-certifiable``: :func:`certifiable_variant` at half its ``eta_max``),
+    and the tuned design (``<case>-tuned``, the built-in scenario of that name: horizon,
+    alpha, terminal design, Lipschitz set and x0 tuned, every change in its
+    ``assumptions``). The tuned scenario ships at half its ``eta_max``; when its certificate
+    finds another ``eta_max`` (code or library changes), it is re-run at half of that one.
+    Built-in ``<case><suffix>`` scenarios for each suffix of :data:`AUDIT_EXTRA_SUFFIXES`
+    are certified as they are.
+
+    Parameters
+    ----------
+    json_dir, report_dir : Path
+        Where the certificates and the report folders go.
+    cases : tuple of str
+        The paper cases.
+    progress : callable, optional
+        The certify progress callback.
+
+    Returns
+    -------
+    dict
+        Certificate per scenario name.
+    """
+    done: dict[str, Certificate] = {}
+
+    def run(sc: Scenario) -> Certificate | None:
+        try:
+            cert = certify(sc, progress=progress)
+        except SolverError as exc:
+            print(f"{sc.name:<34} FAILED: {exc}", flush=True)
+            return None
+        write_outputs(cert, json_dir, report_dir)
+        done[sc.name] = cert
+        print(f"{sc.name:<34} {cert.verdict:<14} eta = {cert.quantities['eta']:.4g}  "
+              f"eta_max = {cert.quantities.get('eta_max')}  ({cert.timings['total']:.1f} s)",
+              flush=True)
+        return cert
+
+    def run_certifiable(case: str) -> None:
+        computed = load_scenario(f"{case}-computed")
+        cert = run(computed)
+        if cert is None:
+            return
+        variant = certifiable_variant(cert, computed)
+        probe = certify(variant, progress=progress)
+        try:
+            half = at_half_eta(probe, variant)
+        except SolverError as exc:
+            print(f"{variant.name}: {exc}; its certificate at the scenario's eta is written")
+            write_outputs(probe, json_dir, report_dir)
+            done[variant.name] = probe
+            return
+        run(half)
+
+    def run_tuned(case: str) -> None:
+        try:
+            tuned = load_scenario(f"{case}-tuned")
+        except ScenarioError as exc:
+            print(f"{case}-tuned: no built-in tuned scenario ({exc})", flush=True)
+            return
+        cert = run(tuned)
+        if cert is None:
+            return
+        eta_max = cert.quantities.get("eta_max")
+        if eta_max is not None and not math.isclose(float(cert.quantities["eta"]),
+                                                    float(eta_max) / 2, rel_tol=1e-3):
+            print(f"{tuned.name}: eta_max = {eta_max:.6g} differs from the shipped one; "
+                  "re-run at half of it", flush=True)
+            run(at_half_eta(cert, tuned))
+
+    def run_extra(case: str) -> None:
+        from ..scenario import builtin_scenarios
+
+        for suffix in AUDIT_EXTRA_SUFFIXES:
+            if f"{case}{suffix}" in builtin_scenarios():
+                run(load_scenario(f"{case}{suffix}"))
+
+    for case in cases:
+        run(load_scenario(case))
+        run_certifiable(case)
+        run_tuned(case)
+        run_extra(case)
+    return done

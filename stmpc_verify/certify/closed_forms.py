@@ -1,0 +1,99 @@
+"""Stage ``closed-forms``: every eta-dependent check in closed form (Lemma 1, rule (14),
+Lemma 2, Assumption 3, H1-H3, Theorem 1) and the certificate's quantities."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..certificate import Check, Evidence, inconclusive_check
+from ..conditions import ClosedFormInputs, closed_form_checks, delta_min_readings
+from ..design import Design
+from ..problem import Problem
+from .common import StageData, finite_or_none
+
+
+def closed_forms(problem: Problem, design: Design, fc: dict[str, Any],
+                 lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
+    """Evaluate every closed-form check of ``design`` into ``data`` and return their inputs."""
+    inp = ClosedFormInputs(
+        r=design.r, d=design.d, T=problem.T, eta=design.eta, L=design.L,
+        L_label=design.L_source, L_evidence=Evidence(design.L_evidence.check_level),
+        lam_max_P=fc["lam_max_P"], lam_min_P=fc["lam_min_P"],
+        lam_min_Q=fc["lam_min_Q"], lam_max_Q=fc["lam_max_Q"], c_star=fc["c_star"],
+        lam_max_QP=fc["lam_max_QP"], wbar_unit=fc["wbar_unit"], wneed_unit=fc["wneed_unit"],
+        bound=design.bound, lhs_taus=lhs.get("taus"), lhs=lhs.get("lhs"),
+        lhs_samples=lhs.get("solved"), lhs_seed=lhs.get("seed"),
+        lhs_reason=lhs.get("reason", ""), delta_s=problem.scenario.trigger.sampling_period)
+    checks = closed_form_checks(inp)
+    if problem.scenario.trigger.threshold == "time-varying":
+        checks = [_not_for_time_varying(c) for c in checks]
+    data.checks.extend(checks)
+    data.quantities["closed_form_inputs"] = _inp_data(inp)
+    return inp
+
+
+def _not_for_time_varying(c: Check) -> Check:
+    """Step (20) and the Delta-2 bound of Theorem 1 are proved for the constant threshold
+    theta only (spec sec. 5.2, 5.6): with ``trigger.threshold = "time-varying"`` their
+    consistent forms are not evaluated, hence ``inconclusive``."""
+    if c.id not in ("rule14.consistent", "theorem1.consistent"):
+        return c
+    return inconclusive_check(
+        id=c.id, condition=c.condition, form=c.form, title=c.title, equation=c.equation,
+        formula=c.formula, sense=c.sense, method=c.method,
+        reason="proved for the constant threshold only; the scenario runs the time-varying "
+               "threshold (trigger.threshold)")
+
+
+def _inp_data(inp: ClosedFormInputs) -> dict[str, Any]:
+    out = {}
+    for k, v in inp.__dict__.items():
+        if isinstance(v, np.ndarray):
+            out[k] = v.tolist()
+        elif isinstance(v, Evidence):
+            out[k] = v.value
+        else:
+            out[k] = v
+    return out
+
+
+def inputs_from_data(d: dict[str, Any]) -> ClosedFormInputs:
+    """Rebuild :class:`ClosedFormInputs` from a certificate's ``quantities``.
+
+    Parameters
+    ----------
+    d : dict
+        ``quantities["closed_form_inputs"]`` of a certificate.
+
+    Returns
+    -------
+    ClosedFormInputs
+    """
+    kw = dict(d)
+    kw["L_evidence"] = Evidence(kw["L_evidence"])
+    for k in ("lhs_taus", "lhs"):
+        if kw.get(k) is not None:
+            kw[k] = np.asarray(kw[k], float)
+    return ClosedFormInputs(**kw)
+
+
+def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
+                data: StageData) -> dict[str, Any]:
+    dms = delta_min_readings(inp)
+    q: dict[str, Any] = {
+        "P": design.P.tolist(), "K": design.K.tolist(), "frame": design.frame,
+        "r": design.r, "alpha": design.alpha, "d": design.d, "eta": design.eta,
+        "T": problem.T, "wbar": design.wbar, "theta": design.theta,
+        "c": inp.c, "c_star": inp.c_star,
+        "eig_P": np.linalg.eigvalsh(design.P).tolist(),
+        "state_names": list(problem.model.state_names),
+        "eig_Q": np.linalg.eigvalsh(problem.Q).tolist(),
+        "paper_P": None if problem.P_given is None else problem.P_given.tolist(),
+        "delta_min": {k: {"value": finite_or_none(v), "capped": finite_or_none(min(v, problem.T))}
+                      for k, v in dms.items()},
+        "design": design.to_data(),
+    }
+    q.update(data.quantities)
+    return q

@@ -1,0 +1,54 @@
+"""Stage ``h5``: initial feasibility of the hard OCP at ``x0`` (multi-start) and, when it
+fails, the L1 slack of the soft OCP (H5; docs/math.md §5.5)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..conditions import h5_initial_feasibility
+from ..design import Design
+from ..errors import SolverError
+from ..problem import Problem
+from .common import StageData
+
+
+# -- stage 5: H5 ---------------------------------------------------------------------------
+def h5_checks(problem: Problem, design: Design, seed: int, data: StageData) -> None:
+    from ..ocp import OCPSolution, get_ocp
+
+    sc = problem.scenario
+    backend = sc.solver.backend
+    ocp = get_ocp(problem, design, backend=backend, soft=False)
+    rng = np.random.default_rng(seed)
+    x0 = problem.x0
+    starts = []
+    xd, ud = ocp.reference_window(0.0)
+    lb, ub = problem.model.u_lb, problem.model.u_ub
+    for k in range(sc.solver.starts):
+        warm = None
+        if k > 0:
+            U = np.clip(ud.T + rng.normal(scale=0.25 * (ub - lb) / 2, size=ud.T.shape), lb, ub)
+            X = problem.rollout(x0, U)
+            warm = OCPSolution(success=False, status="guess", backend=backend, t0=0.0,
+                               cost=0.0, u=U, x=X, slack=0.0, iterations=0,
+                               solve_time=0.0, dt=problem.dt, slacks=np.zeros(U.shape[0]))
+        try:
+            sol = ocp.solve(x0, 0.0, warm=warm)
+            starts.append({"success": bool(sol.success), "status": sol.status,
+                           "violation": float(sol.violation), "cost": float(sol.cost),
+                           "iterations": int(sol.iterations)})
+        except SolverError as exc:
+            starts.append({"success": False, "status": f"error: {exc}",
+                           "violation": math.inf})
+    slack = None
+    if not any(s["success"] for s in starts):
+        soft = get_ocp(problem, design, backend=backend, soft=True)
+        ssol = soft.solve(x0, 0.0)
+        slack = float(ssol.slack) if ssol.success else None
+        data.quantities["h5_soft"] = {"success": bool(ssol.success), "status": ssol.status,
+                                      "slack": float(ssol.slack),
+                                      "slacks": np.asarray(ssol.slacks, float).tolist()}
+    data.quantities["h5_starts"] = starts
+    data.checks.append(h5_initial_feasibility(starts=starts, slack=slack, seed=seed))

@@ -1,0 +1,94 @@
+"""Stage ``lipschitz``: the trigger's ``L`` and the full report ``l2``, ``L_P``, ``mu``
+(sampled, extreme-value, sound), the validity checks of ``L`` and the containment check
+``lipschitz.set`` (docs/math.md §5.1)."""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any
+
+import numpy as np
+
+from ..certificate import Check
+from ..conditions import (
+    lipschitz_paper_value,
+    lipschitz_validity,
+    operating_set_containment,
+    reachable_radius,
+)
+from ..design import ConstantEvidence, Design
+from ..problem import Problem
+from .common import StageData, rounded
+
+
+# -- stage 3: Lipschitz -----------------------------------------------------------------------
+def lipschitz_report(problem: Problem, term: Any, seed: int, data: StageData
+                     ) -> tuple[float, ConstantEvidence, str, Any]:
+    """Compute the Lipschitz report of ``term.P`` in ``term.frame`` and the trigger's ``L``
+    from it (the paper's value when ``lipschitz.use = "paper"``); record the quantities and
+    the validity checks in ``data``.
+
+    Returns
+    -------
+    (float, ConstantEvidence, str, LipschitzReport)
+        ``L``, its evidence, its label, and the report.
+    """
+    from ..lipschitz import lipschitz_constants, trigger_constant_from_report
+
+    sc = problem.scenario
+    rep = lipschitz_constants(problem, term.P, term.frame, seed=seed)
+    if sc.lipschitz.use == "paper":
+        L, ev, source = float(sc.lipschitz.paper_value), ConstantEvidence.PAPER, "paper"  # type: ignore[arg-type]
+    else:
+        L, ev, source = trigger_constant_from_report(rep, term.frame)
+    lip: dict[str, Any] = {}
+    for q in ("l2", "LP", "mu"):
+        lip[q] = {}
+        for scope in ("set", "reference"):
+            for m in ("sampled", "evt", "sound"):
+                with contextlib.suppress(KeyError):
+                    e = rep.get(q, m, scope)
+                    lip[q][f"{m}_{scope}"] = e.value
+        lip[q]["labels"] = {m: rep.get(q, m, "set").label for m in ("sampled", "evt", "sound")
+                            if _has(rep, q, m)}
+    lip["used"] = {"value": L, "source": source, "evidence": ev.check_level}
+    lip["paper"] = sc.lipschitz.paper_value
+    lip["operating_set"] = rep.operating_set
+    prof = rep.profile
+    step = max(1, len(prof["t"]) // 200)
+    lip["profile"] = {k: rounded(v[::step], 6) for k, v in prof.items()}
+    lip["report"] = {"timings": rep.timings, "notes": rep.notes}
+    data.quantities["lipschitz"] = lip
+    smp = rep.get("LP", "sampled", "set")
+    snd = rep.get("LP", "sound", "set")
+    data.checks.append(lipschitz_validity(L=L, source=source, sampled_max=smp.value,
+                                          sound=snd.value, samples=smp.samples,
+                                          seed=smp.seed))
+    if sc.lipschitz.paper_value is not None:
+        data.checks.append(lipschitz_paper_value(l_f=float(sc.lipschitz.paper_value),
+                                                 sampled_max=smp.value, sound=snd.value))
+    return L, ev, source, rep
+
+
+def _has(rep: Any, q: str, m: str) -> bool:
+    try:
+        rep.get(q, m, "set")
+        return True
+    except KeyError:
+        return False
+
+
+def set_containment(problem: Problem, design: Design, rep: Any) -> Check:
+    """``lipschitz.set``: the Lipschitz operating set contains the reachable errors."""
+    oset = rep.operating_set
+    times = np.linspace(0.0, problem.scenario.simulation.duration + problem.T, 401)
+    xd = problem.reference.state(times).T
+    frames = np.array([design.frame_matrix(problem, x) for x in xd])
+    lower, upper = np.asarray(oset["z_lower"], float), np.asarray(oset["z_upper"], float)
+    if oset["kind"] == "reference-box":
+        centers, point = np.zeros_like(xd), problem.error(problem.x0, 0.0)
+    else:
+        centers, point = xd, problem.x0
+    return operating_set_containment(
+        P=design.P, frames=frames, rho=reachable_radius(design.r, design.d, problem.N),
+        lower=lower, upper=upper, centers=centers, x0_point=point, times=times)

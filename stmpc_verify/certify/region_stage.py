@@ -1,0 +1,85 @@
+"""Stage ``region``: Assumption 2 on ``X_r`` (sampled / worst-case search / sound), the
+structural check and H4 (docs/math.md §5.4)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..certificate import Check, Evidence
+from ..conditions import h4_input_admissibility, lyapunov_region, lyapunov_structural
+from ..design import Design
+from ..problem import Problem
+from .common import StageData, rounded
+
+
+# -- stage 4: Assumption 2 and H4 --------------------------------------------------------------
+def structural_check(problem: Problem, design: Design, fc: dict[str, Any]) -> Check:
+    """Candidates for :func:`lyapunov_structural`: coordinate axes of the design frame at
+    half the radius, at a few reference times, with ``V_dot`` at several inputs."""
+    sys = fc["system"]
+    P = design.P
+    nx, nu = sys.nx, sys.nu
+    ts = sys.times(7)
+    span = np.maximum(np.abs(sys.u_ub - sys.u_lb), 1.0)
+    inputs = [np.zeros(nu)] + [s * 0.1 * span[j] * np.eye(nu)[j] for j in range(nu)
+                               for s in (1.0, -1.0)]
+    cands = []
+    for t in ts:
+        Qe = sys.Q_at(float(t))
+        for i in range(nx):
+            e = np.zeros(nx)
+            e[i] = 0.5 * design.r / math.sqrt(P[i, i])
+            vd = [2.0 * float(e @ P @ np.array(sys.F(e, u, float(t))).ravel()) for u in inputs]
+            spread = max(abs(v - vd[0]) for v in vd) / (1.0 + abs(vd[0]))
+            cands.append({"t": float(t), "direction": i, "x_e": e.tolist(), "vdot": vd[0],
+                          "vdot_spread": spread, "state_cost": float(e @ Qe @ e)})
+    return lyapunov_structural(cands)
+
+
+def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: StageData) -> None:
+    """A2.region at the design's ``r`` (evidence per level, the engine's
+    ``assumption2_evidence``) and the largest radius per level (``terminal_region``; reused
+    from the terminal design when it computed one)."""
+    from ..terminal.region import RegionResult, assumption2_evidence, terminal_region
+
+    ev = assumption2_evidence(problem, design.P, design.K, design.frame, design.r, seed=seed)
+    data.checks.append(lyapunov_region(
+        r=design.r, evidence=ev,
+        method="dense sampling of X_r x t (seeded), multi-start IPOPT worst-case search, "
+               "interval-Hessian sound test (stmpc_verify.terminal.region)"))
+    reg = term.region
+    if not isinstance(reg, RegionResult):
+        reg = terminal_region(problem, design.P, design.K, design.frame, seed=seed)
+    rs = {k: (None if v is None else float(v)) for k, v in reg.r.items()}
+    out: dict[str, Any] = {"r_by_level": rs, "r_input": float(reg.r_input),
+                           "timings": reg.timings, "notes": reg.notes,
+                           "worst": {k: {kk: vv for kk, vv in v.items()
+                                         if kk in ("r", "max_value", "argmax_t", "starts",
+                                                   "seed", "statuses")}
+                                     for k, v in reg.worst.items()}}
+    smp = ev.get("sampled")
+    if smp is not None:
+        E = np.asarray(smp["e"], float)
+        vals = np.asarray(smp["values"], float)
+        rng = np.random.default_rng(0)
+        idx = rng.choice(E.shape[1], size=min(400, E.shape[1]), replace=False)
+        idx = np.union1d(idx, np.argsort(vals)[-20:])
+        out["plot_points"] = rounded(E[:, idx].T)
+        out["plot_values"] = rounded(vals[idx])
+    worst = [(v["argmax_e"], float(v["max_value"])) for k, v in ev.items()
+             if k in ("sampled", "worst-case-search") and v.get("argmax_e") is not None]
+    if worst:
+        out["worst_points"] = [w[0] for w in worst]
+        out["worst_values"] = [w[1] for w in worst]
+    data.quantities["region"] = out
+
+
+def h4_check(problem: Problem, design: Design, fc: dict[str, Any]) -> Check:
+    return h4_input_admissibility(
+        tau_d=fc["u_d"], K=design.K, P=design.P, r=design.r, u_lb=problem.model.u_lb,
+        u_ub=problem.model.u_ub, times=fc["times"], evidence=Evidence.WORST_CASE,
+        method=f"exact maximum over the ellipsoid; {len(fc['times'])}-point time grid over "
+               "the simulation plus one horizon")

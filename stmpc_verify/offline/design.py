@@ -1,0 +1,92 @@
+"""Offline assembly of a :class:`~stmpc_verify.design.Design`: terminal ingredients from
+:mod:`stmpc_verify.terminal`, the trigger constant from :mod:`stmpc_verify.lipschitz`.
+
+The runtime consumes the result as data (``Design.to_data`` / a certificate); it imports
+nothing of this module.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..design import ConstantEvidence, Design, make_design
+from ..problem import Problem
+
+__all__ = ["design_from_scenario", "design_from_terminal", "make_design", "trigger_constant"]
+
+
+def trigger_constant(problem: Problem, P: Any, frame: str,
+                     seed: int | None = None) -> tuple[float, ConstantEvidence, str]:
+    """The Lipschitz constant the trigger uses, its evidence and its label.
+
+    Parameters
+    ----------
+    problem : Problem
+    P : ndarray
+        Terminal weight (the P-norm the constant is measured in).
+    frame : str
+        Error frame.
+    seed : int, optional
+        Seed of the sampled estimates (default the scenario's).
+
+    Returns
+    -------
+    (float, ConstantEvidence, str)
+        The paper's value (evidence ``paper``) when ``lipschitz.use = "paper"``, else
+        :func:`stmpc_verify.lipschitz.trigger_lipschitz`.
+    """
+    sc = problem.scenario
+    if sc.lipschitz.use == "paper":
+        return float(sc.lipschitz.paper_value), ConstantEvidence.PAPER, "paper"  # type: ignore[arg-type]
+    from ..lipschitz import trigger_lipschitz
+
+    tc = trigger_lipschitz(problem, P, frame, seed=seed)
+    return tc.value, tc.evidence, tc.label
+
+
+def design_from_terminal(problem: Problem, term: Any, L: float, L_evidence: ConstantEvidence,
+                         L_source: str) -> Design:
+    """Assemble the design from terminal ingredients and the trigger constant.
+
+    Parameters
+    ----------
+    problem : Problem
+    term : TerminalDesign
+        ``P``, ``K``, ``frame``, ``label`` and the engine's radius ``r`` (``None`` for the
+        scenario's).
+    L, L_evidence, L_source
+        The trigger constant (:func:`trigger_constant`).
+
+    Returns
+    -------
+    Design
+        ``d = alpha r`` with the scenario's ``alpha``.
+    """
+    r = problem.r if getattr(term, "r", None) is None else float(term.r)
+    return make_design(problem, term.P, term.K, L=L, L_evidence=L_evidence, L_source=L_source,
+                       frame=term.frame, r=r, d=problem.alpha * r,
+                       label=getattr(term, "label", ""))
+
+
+def design_from_scenario(problem: Problem) -> Design:
+    """The scenario's design, computed offline: terminal ingredients and Lipschitz constant.
+
+    * ``terminal.design = "given"``: ``P`` from ``weights.P``, ``r`` and ``d`` from the scenario;
+      ``K`` is the LQR gain of :func:`stmpc_verify.terminal.design_terminal`.
+    * otherwise: ``P``, ``K`` and the region radius ``r`` computed by
+      :func:`stmpc_verify.terminal.design_terminal`, ``d = alpha r`` with the scenario's ``alpha``.
+    * ``L``: :func:`trigger_constant`.
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    Design
+    """
+    from ..terminal import design_terminal
+
+    term = design_terminal(problem)
+    L, ev, source = trigger_constant(problem, term.P, term.frame)
+    return design_from_terminal(problem, term, L, ev, source)
