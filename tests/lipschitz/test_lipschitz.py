@@ -86,7 +86,7 @@ P_LIN = np.array([[2.0, 0.5], [0.5, 1.0]])
 
 @pytest.fixture(scope="module")
 def linear_problem():
-    return _problem("tests.test_lipschitz:linear2", 2, 2,
+    return _problem("tests.lipschitz.test_lipschitz:linear2", 2, 2,
                     {"operating_set": "reference-box", "box_halfwidth": [1.0, 2.0],
                      "samples": 200, "evt_blocks": 10},
                     {"kind": "line", "params": {"vx": 0.5, "vy": 0.2}})
@@ -118,7 +118,7 @@ def test_linear_oracle_every_method(linear_problem):
 
 @pytest.mark.parametrize("a, expected", [(1.0, 1.0), (0.3, 1.0)])
 def test_sine_oracle_symmetric_box(a, expected):
-    p = _problem("tests.test_lipschitz:sine1", 1, 1,
+    p = _problem("tests.lipschitz.test_lipschitz:sine1", 1, 1,
                  {"operating_set": "absolute-box", "box_lower": [-a], "box_upper": [a],
                   "samples": 300, "evt_blocks": 10},
                  {"kind": "expr", "x": "0.1*sin(t)", "y": "t"})
@@ -132,7 +132,7 @@ def test_sine_oracle_symmetric_box(a, expected):
 
 def test_sine_oracle_monotone_box():
     # On [0.5, 1.5] the slope cos x is largest at x = 0.5; with P = 4 nothing changes (scalar).
-    p = _problem("tests.test_lipschitz:sine1", 1, 1,
+    p = _problem("tests.lipschitz.test_lipschitz:sine1", 1, 1,
                  {"operating_set": "absolute-box", "box_lower": [0.5], "box_upper": [1.5],
                   "samples": 300, "evt_blocks": 10},
                  {"kind": "expr", "x": "0.1*sin(t)", "y": "t"})
@@ -214,7 +214,7 @@ def test_trigger_lipschitz_is_the_sound_bound(case1):
 
 
 def test_no_sound_rule_gives_a_labelled_estimate_not_a_bound():
-    p = _problem("tests.test_lipschitz:tanh1", 1, 1,
+    p = _problem("tests.lipschitz.test_lipschitz:tanh1", 1, 1,
                  {"operating_set": "absolute-box", "box_lower": [-0.5], "box_upper": [0.5],
                   "samples": 500, "evt_blocks": 10},
                  {"kind": "expr", "x": "0.1*sin(t)", "y": "t"})
