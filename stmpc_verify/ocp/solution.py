@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from ..errors import ScenarioError
@@ -139,11 +138,11 @@ def violation(problem: Any, design: Any, X: np.ndarray, U: np.ndarray, S: np.nda
     """Largest violation of the OCP's constraints by ``(X, U, S)``, checked in numpy.
 
     Initial state, dynamics (``problem.step`` with ``w = 0``, paper eq. (7)), input bounds
-    (eq. (9)) and constraint (10) (``||T(x_d) x_e||_P`` with the design's ``P`` and frame map,
+    (eq. (9)) and constraint (10) (``||T(x_d) x_e||_P`` with the design's ``P`` and frame,
     against ``bound10``, with the slacks ``S`` in soft mode); docs/math.md §4.  The dynamics
-    of the ``N`` intervals and the frame matrices of the ``N`` nodes are evaluated by one call
-    each of ``problem.step`` and the model's frame map, mapped over the horizon (the same
-    functions, column-wise; :class:`CheckMaps`).
+    of the ``N`` intervals are one call of ``problem.step`` mapped over the horizon and the
+    frame errors one call of ``ErrorFrame.apply_rows`` (the same functions, column-wise;
+    :class:`CheckMaps`).
 
     Parameters
     ----------
@@ -176,10 +175,7 @@ def violation(problem: Any, design: Any, X: np.ndarray, U: np.ndarray, S: np.nda
          float(np.max(U - model.u_ub[None, :], initial=0.0)),
          float(np.max(model.u_lb[None, :] - U, initial=0.0))]
     E = np.asarray(problem.errors.error(X[1:].T, xd[:, 1:]), float)  # (nx, N)
-    if maps.frame is not None:
-        T = np.asarray(maps.frame(xd[:, 1:]))  # (nx, nx N): T(x_d(s_j)) side by side
-        nx = model.nx
-        E = np.stack([T[:, j * nx:(j + 1) * nx] @ E[:, j] for j in range(N)], axis=1)
+    E = maps.frame.apply_rows(E.T, xd[:, 1:].T).T  # e = T(x_d) x_e per node
     q = np.einsum("ij,ik,kj->j", E, np.asarray(design.P, float), E)
     nrm = np.sqrt(np.maximum(q, 0.0))
     allowed = bound10 + (np.maximum(S, 0.0) if soft else 0.0)
@@ -190,8 +186,8 @@ def violation(problem: Any, design: Any, X: np.ndarray, U: np.ndarray, S: np.nda
 
 
 class CheckMaps:
-    """``problem.step`` and the model's frame map, mapped over the ``N`` nodes of a horizon,
-    for :func:`violation` (owned by the OCP that uses them).
+    """``problem.step`` mapped over the ``N`` nodes of a horizon and the design's
+    :class:`stmpc_verify.error.ErrorFrame`, for :func:`violation` (owned by the OCP).
 
     Parameters
     ----------
@@ -202,9 +198,4 @@ class CheckMaps:
 
     def __init__(self, problem: Any, frame: str, N: int) -> None:
         self.step = problem.step.map(int(N))
-        self.frame = None
-        if frame != "inertial":
-            model = problem.model
-            xs = ca.SX.sym("x_d", model.nx)
-            fm = ca.Function("frame_map", [xs], [model.frame_map(xs)])
-            self.frame = fm.map(int(N))
+        self.frame = problem.frame(frame)

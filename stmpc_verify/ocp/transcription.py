@@ -102,7 +102,7 @@ def stage_functions(problem, frame: str) -> Stages:  # noqa: ANN001
     ue = u - ud
     l = dt * (ca.bilin(ca.DM(problem.Q), e, e) + ca.bilin(ca.DM(problem.R), ue, ue))
     Pm = ca.reshape(pv, nx, nx)
-    ef = e if frame == "inertial" else ca.mtimes(model.frame_map(xd), e)
+    ef = problem.frame(frame).apply_sx(e, xd)
     c = ca.bilin(Pm, ef, ef)
     return Stages(
         F=ca.Function("F", [x, u], [xn]),

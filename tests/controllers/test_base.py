@@ -8,7 +8,7 @@ import numpy as np
 from stmpc_verify import load_problem
 from stmpc_verify.ocp import backends, core
 from stmpc_verify.simulate import simulate
-from tests.test_controllers import lqr_reference_design
+from tests.controllers.test_controllers import lqr_reference_design
 
 
 def _fallback_rows(res) -> int:  # noqa: ANN001
