@@ -1,5 +1,12 @@
 """Stage ``h5``: initial feasibility of the hard OCP at ``x0`` (multi-start) and, when it
-fails, the L1 slack of the soft OCP (H5; docs/math.md §5.5)."""
+fails, the L1 slack of the soft OCP (H5; docs/math.md §5.5).
+
+The starts are solved by the ``fast`` backend (:data:`H5_BACKEND`, without its IPOPT
+fallback: the multi-start is the search, and a start counts as feasible only when it converged
+and passed the numpy re-check of every constraint); the soft solve that supplies the slack of
+a failed H5 keeps the fallback, so its slack is always that of a converged solve (IPOPT's when
+the fast solve fails).  The backend of each start is recorded.
+"""
 
 from __future__ import annotations
 
@@ -14,12 +21,16 @@ from ..problem import Problem
 from .common import StageData
 
 
+#: OCP backend of the H5 multi-start (docs/perf.md §4).
+H5_BACKEND = "fast"
+
+
 # -- stage 5: H5 ---------------------------------------------------------------------------
 def h5_checks(problem: Problem, design: Design, seed: int, data: StageData) -> None:
     from ..ocp import OCPSolution, get_ocp
 
     sc = problem.scenario
-    backend = sc.solver.backend
+    backend = H5_BACKEND
     ocp = get_ocp(problem, design, backend=backend, soft=False)
     rng = np.random.default_rng(seed)
     x0 = problem.x0
@@ -35,8 +46,9 @@ def h5_checks(problem: Problem, design: Design, seed: int, data: StageData) -> N
                                cost=0.0, u=U, x=X, slack=0.0, iterations=0,
                                solve_time=0.0, dt=problem.dt, slacks=np.zeros(U.shape[0]))
         try:
-            sol = ocp.solve(x0, 0.0, warm=warm)
+            sol = ocp.solve(x0, 0.0, warm=warm, fallback=False)
             starts.append({"success": bool(sol.success), "status": sol.status,
+                           "backend": sol.backend,
                            "violation": float(sol.violation), "cost": float(sol.cost),
                            "iterations": int(sol.iterations)})
         except SolverError as exc:
@@ -48,6 +60,7 @@ def h5_checks(problem: Problem, design: Design, seed: int, data: StageData) -> N
         ssol = soft.solve(x0, 0.0)
         slack = float(ssol.slack) if ssol.success else None
         data.quantities["h5_soft"] = {"success": bool(ssol.success), "status": ssol.status,
+                                      "backend": ssol.backend,
                                       "slack": float(ssol.slack),
                                       "slacks": np.asarray(ssol.slacks, float).tolist()}
     data.quantities["h5_starts"] = starts

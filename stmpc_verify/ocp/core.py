@@ -269,12 +269,27 @@ class OCP:
             w0 = lay.pack(*self.cold_guess(x, xd, ud), None, self.design.d)
         z = np.concatenate([w0, p, lam_x0, lam_g0])
         tic = time.perf_counter()
-        res = np.asarray(self._call(z)).ravel()
+        try:
+            res = np.asarray(self._call(z)).ravel()
+        except RuntimeError as exc:  # e.g. the QP solver aborts; a failed solve, reported
+            elapsed = time.perf_counter() - tic
+            msg = str(exc).strip().splitlines()[-1][-80:] if str(exc).strip() else "error"
+            return self._failed(f"solver error: {msg}", elapsed, x, t0, w0)
         elapsed = time.perf_counter() - tic
         nw, ng = self.nw, self.ng
         out = {"x": res[:nw], "f": res[nw], "lam_g": res[nw + 1:nw + 1 + ng],
                "lam_x": res[nw + 1 + ng:]}
         return self._result(out, self._stats(), elapsed, x, t0, xd, p)
+
+    def _failed(self, status: str, elapsed: float, x: np.ndarray, t0: float,
+                w0: np.ndarray) -> OCPSolution:
+        """A failed solve whose solver raised: the guess, ``success = False``."""
+        X = w0[self._ix].copy()
+        X[0] = x
+        return OCPSolution(success=False, status=status, backend=self.backend, t0=t0,
+                           cost=float("nan"), u=w0[self._iu].copy(), x=X, slack=0.0,
+                           iterations=-1, solve_time=elapsed, dt=self.dt,
+                           slacks=np.zeros(self.N), violation=float("inf"))
 
     def _single_vector_call(self) -> ca.Function:
         """The solver behind one vector in and one vector out (bounds embedded).
