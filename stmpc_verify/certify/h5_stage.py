@@ -20,7 +20,6 @@ from ..errors import SolverError
 from ..problem import Problem
 from .common import StageData
 
-
 #: OCP backend of the H5 multi-start (docs/perf.md §4).
 H5_BACKEND = "fast"
 
