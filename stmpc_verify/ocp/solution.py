@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from ..errors import ScenarioError
@@ -170,12 +171,11 @@ def violation(problem: Any, design: Any, X: np.ndarray, U: np.ndarray, S: np.nda
     N = U.shape[0]
     model = problem.model
     maps = maps or CheckMaps(problem, design.frame, N)
-    XN = np.asarray(maps.step(X[:-1].T, U.T, np.zeros((model.nw, N))))
-    v = [float(np.abs(X[0] - x).max()), float(np.abs(X[1:].T - XN).max()),
+    E = np.asarray(problem.errors.error(X[1:].T, xd[:, 1:]), float)  # (nx, N), angles wrapped
+    gap, E = maps(X, U, E, xd)
+    v = [float(np.abs(X[0] - x).max()), float(np.abs(gap).max()),
          float(np.max(U - model.u_ub[None, :], initial=0.0)),
          float(np.max(model.u_lb[None, :] - U, initial=0.0))]
-    E = np.asarray(problem.errors.error(X[1:].T, xd[:, 1:]), float)  # (nx, N)
-    E = maps.frame.apply_rows(E.T, xd[:, 1:].T).T  # e = T(x_d) x_e per node
     q = np.einsum("ij,ik,kj->j", E, np.asarray(design.P, float), E)
     nrm = np.sqrt(np.maximum(q, 0.0))
     allowed = bound10 + (np.maximum(S, 0.0) if soft else 0.0)
@@ -186,8 +186,9 @@ def violation(problem: Any, design: Any, X: np.ndarray, U: np.ndarray, S: np.nda
 
 
 class CheckMaps:
-    """``problem.step`` mapped over the ``N`` nodes of a horizon and the design's
-    :class:`stmpc_verify.error.ErrorFrame`, for :func:`violation` (owned by the OCP).
+    """``problem.step`` over the ``N`` intervals and the design's frame map
+    (:meth:`stmpc_verify.error.ErrorFrame.apply_sx`) at the ``N`` nodes of a horizon, in one
+    CasADi call, for :func:`violation` (owned by the OCP that uses it).
 
     Parameters
     ----------
@@ -197,5 +198,25 @@ class CheckMaps:
     """
 
     def __init__(self, problem: Any, frame: str, N: int) -> None:
-        self.step = problem.step.map(int(N))
-        self.frame = problem.frame(frame)
+        model = problem.model
+        nx, nu, nw, N = model.nx, model.nu, model.nw, int(N)
+        X = ca.MX.sym("X", nx, N + 1)
+        U = ca.MX.sym("U", nu, N)
+        E = ca.MX.sym("E", nx, N)
+        XD = ca.MX.sym("XD", nx, N + 1)
+        gap = X[:, 1:] - problem.step.map(N)(X[:, :-1], U, ca.DM.zeros(nw, N))
+        xe = ca.SX.sym("x_e", nx)
+        xs = ca.SX.sym("x_d", nx)
+        fr = ca.Function("frame", [xe, xs], [problem.frame(frame).apply_sx(xe, xs)])
+        ef = fr.map(N)(E, XD[:, 1:])
+        z = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(E), ca.vec(XD))
+        self._fn = ca.Function("ocp_check", [z], [ca.horzcat(gap, ef)])
+        self._N, self._nx = N, nx
+
+    def __call__(self, X: np.ndarray, U: np.ndarray, E: np.ndarray, xd: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Dynamics gaps ``x_{j+1} - step(x_j, u_j, 0)`` and frame errors ``T(x_d) x_e``,
+        both ``(nx, N)``."""
+        z = np.concatenate([X.ravel(), U.ravel(), E.ravel(order="F"), xd.ravel(order="F")])
+        out = np.asarray(self._fn(z))
+        return out[:, :self._N], out[:, self._N:]

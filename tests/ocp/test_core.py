@@ -247,3 +247,30 @@ def test_ocp_cache_is_keyed_on_content_not_identity():
                         d=0.5 * des.d)
     assert get_ocp(pb, other, "ipopt") is not get_ocp(pb, des, "ipopt")
     assert get_ocp(pb, des, "fast") is not get_ocp(pb, des, "sqp")
+
+
+def test_numpy_recheck_catches_each_kind_of_violation():
+    """The re-check behind ``success``: a solution with a dynamics gap, an input outside U or
+    (10) exceeded must show that violation."""
+    pb, des = _problem(), _paper_design()
+    ocp = get_ocp(pb, des, "fast")
+    x0 = pb.reference.state(3.0) + np.array([0.05, -0.05, 0.05, 0.02, 0.01, 0.0])
+    sol = ocp.solve(x0, 3.0)
+    assert sol.success and sol.violation <= 1e-6
+    xd, _ = ocp.reference_window(3.0)
+    S = np.zeros(pb.N)
+    assert ocp.violation(sol.x, sol.u, S, x0, xd) <= 1e-6
+    X = sol.x.copy()
+    X[3, 1] += 1e-3  # dynamics gap at nodes 2->3 and 3->4
+    assert ocp.violation(X, sol.u, S, x0, xd) >= 0.9e-3
+    U = sol.u.copy()
+    U[2, 0] = pb.model.u_ub[0] + 0.5
+    assert ocp.violation(sol.x, U, S, x0, xd) >= 0.5
+    # (10) alone: the same (dynamically consistent) solution against a 1000x smaller d; the
+    # expected violation recomputed here with design.norm_P
+    tight = make_design(pb, des.P, des.K, L=1.86, L_source="test", d=des.d * 1e-3)
+    expect = max(des.norm_P(pb, pb.error(sol.x[j], 3.0 + j * pb.dt), xd[:, j])
+                 - tight.d * pb.N / j for j in range(1, pb.N + 1))
+    assert expect > 1e-3
+    got = get_ocp(pb, tight, "fast").violation(sol.x, sol.u, S, x0, xd)
+    assert got == pytest.approx(expect, rel=1e-9, abs=1e-9)
