@@ -9,6 +9,8 @@
 * no file in ``stmpc_verify/``, ``README.md``, ``reports/`` or ``docs/`` cites a document outside
   the repository (``../shared``, ``spec sec.``);
 * every ``docs/*.md`` is named in the index ``docs/README.md``;
+* every check id of the shipped certificates and of the verdict rule is documented in ``docs/``
+  (docs/math.md §9 for the paper's conditions);
 * the worked example of docs/math.md §5.3 agrees with :mod:`stmpc_verify.bounds`.
 
 Each checker is also run on a deliberately broken input, which it must reject.
@@ -16,6 +18,7 @@ Each checker is also run on a deliberately broken input, which it must reject.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from pathlib import Path
@@ -24,6 +27,7 @@ import numpy as np
 import pytest
 
 from stmpc_verify import bounds
+from stmpc_verify.certificate import required_checks
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -147,6 +151,11 @@ def forbidden_hits(text: str, where: str) -> list[str]:
     return [h for _, h in sorted(hits)]
 
 
+def undocumented(ids: set[str], text: str) -> list[str]:
+    """The ids that ``text`` never names as ```id```."""
+    return sorted(i for i in ids if f"`{i}`" not in text)
+
+
 def _files(roots: tuple[str, ...]) -> list[Path]:
     out = []
     for r in roots:
@@ -195,6 +204,17 @@ def test_every_docs_file_is_in_the_index(docs: dict[str, str]) -> None:
     index = docs["README.md"]
     missing = [n for n in docs if n != "README.md" and n not in index]
     assert not missing, f"docs/README.md does not list: {missing}"
+
+
+def test_every_check_id_is_documented(docs: dict[str, str]) -> None:
+    """Each check a certificate can carry is named (as ```id```) in some docs/*.md."""
+    ids = set()
+    for form in bounds.BOUND_FORMS:
+        ids |= set(required_checks(form))
+    for f in sorted((ROOT / "certificates").glob("*.json")):
+        ids |= {c["id"] for c in json.loads(_read(f)).get("checks", [])}
+    missing = undocumented(ids, "\n".join(docs.values()))
+    assert ids and not missing, f"check ids not documented in docs/: {missing}"
 
 
 def test_no_citation_outside_repository_FAILS_UNTIL_LEAD_REPLACES_SPEC_SEC() -> None:
@@ -279,3 +299,8 @@ def test_heading_numbers_and_slugs() -> None:
         "54-assumption-2-terminal-ingredients-and-h3-h4"
     assert slug("4. The optimal control problem (eqs. 6–10)") == \
         "4-the-optimal-control-problem-eqs-610"
+
+
+def test_check_id_checker_finds_undocumented_id() -> None:
+    text = "| `A3.sharp` | ... |\n mentions H3.consistent without backticks"
+    assert undocumented({"A3.sharp", "H3.consistent"}, text) == ["H3.consistent"]
