@@ -86,7 +86,7 @@ P_LIN = np.array([[2.0, 0.5], [0.5, 1.0]])
 
 @pytest.fixture(scope="module")
 def linear_problem():
-    return _problem("tests.test_lipschitz:linear2", 2, 2,
+    return _problem("tests.lipschitz.test_lipschitz:linear2", 2, 2,
                     {"operating_set": "reference-box", "box_halfwidth": [1.0, 2.0],
                      "samples": 200, "evt_blocks": 10},
                     {"kind": "line", "params": {"vx": 0.5, "vy": 0.2}})
@@ -118,7 +118,7 @@ def test_linear_oracle_every_method(linear_problem):
 
 @pytest.mark.parametrize("a, expected", [(1.0, 1.0), (0.3, 1.0)])
 def test_sine_oracle_symmetric_box(a, expected):
-    p = _problem("tests.test_lipschitz:sine1", 1, 1,
+    p = _problem("tests.lipschitz.test_lipschitz:sine1", 1, 1,
                  {"operating_set": "absolute-box", "box_lower": [-a], "box_upper": [a],
                   "samples": 300, "evt_blocks": 10},
                  {"kind": "expr", "x": "0.1*sin(t)", "y": "t"})
@@ -132,7 +132,7 @@ def test_sine_oracle_symmetric_box(a, expected):
 
 def test_sine_oracle_monotone_box():
     # On [0.5, 1.5] the slope cos x is largest at x = 0.5; with P = 4 nothing changes (scalar).
-    p = _problem("tests.test_lipschitz:sine1", 1, 1,
+    p = _problem("tests.lipschitz.test_lipschitz:sine1", 1, 1,
                  {"operating_set": "absolute-box", "box_lower": [0.5], "box_upper": [1.5],
                   "samples": 300, "evt_blocks": 10},
                  {"kind": "expr", "x": "0.1*sin(t)", "y": "t"})
@@ -204,28 +204,26 @@ def test_case1_report_is_json_and_round_trips(case1):
     assert other.value("LP", "sampled") != smp.value
 
 
-def test_trigger_lipschitz_is_the_cached_sound_bound(case1):
-    L, label = trigger_lipschitz(case1, case1.P_given, "inertial")
-    assert "sound" in label and "NOT" not in label
+def test_trigger_lipschitz_is_the_sound_bound(case1):
+    L, evidence, label = trigger_lipschitz(case1, case1.P_given, "inertial")
+    assert "sound" in label and "NOT" not in label and evidence.value == "sound"
     rep = lipschitz_constants(case1, case1.P_given, "inertial")
     assert L == rep.value("LP", "sound")
     assert L >= rep.value("LP", "sampled")
-    assert trigger_lipschitz(case1, case1.P_given, "inertial") == (L, label)
-    from stmpc_verify.lipschitz import _TRIGGER_CACHE
-
-    assert any(k[1] == "inertial" for k in _TRIGGER_CACHE)
+    assert trigger_lipschitz(case1, case1.P_given, "inertial") == (L, evidence, label)
 
 
 def test_no_sound_rule_gives_a_labelled_estimate_not_a_bound():
-    p = _problem("tests.test_lipschitz:tanh1", 1, 1,
+    p = _problem("tests.lipschitz.test_lipschitz:tanh1", 1, 1,
                  {"operating_set": "absolute-box", "box_lower": [-0.5], "box_upper": [0.5],
                   "samples": 500, "evt_blocks": 10},
                  {"kind": "expr", "x": "0.1*sin(t)", "y": "t"})
     rep = lipschitz_constants(p, np.eye(1), "inertial")
     snd = rep.get("LP", "sound")
     assert snd.value is None and "OP_TANH" in snd.note
-    L, label = trigger_lipschitz(p, np.eye(1), "inertial")
+    L, evidence, label = trigger_lipschitz(p, np.eye(1), "inertial")
     assert "NOT a bound" in label and not label.startswith("sound")
+    assert evidence.value in ("extreme-value", "sampled")
     assert L in (rep.value("LP", "evt"), rep.value("LP", "sampled"))
     assert L >= rep.value("LP", "sampled")  # evt location >= the largest sample
     assert rep.value("LP", "sampled") <= 1.0  # sup |1 - tanh^2| = 1 at x = 0
