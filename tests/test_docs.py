@@ -18,6 +18,7 @@ Each checker is also run on a deliberately broken input, which it must reject.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
@@ -56,7 +57,8 @@ FENCE = re.compile(r"^\s*(```|~~~)")
 
 
 # -- helpers ----------------------------------------------------------------------------------
-def headings(text: str) -> list[str]:
+@functools.lru_cache(maxsize=64)
+def headings(text: str) -> tuple[str, ...]:
     """Markdown ATX headings of ``text`` (outside fenced code blocks)."""
     out, fenced = [], False
     for line in text.splitlines():
@@ -66,17 +68,18 @@ def headings(text: str) -> list[str]:
         m = None if fenced else HEADING.match(line)
         if m:
             out.append(m.group("text"))
-    return out
+    return tuple(out)
 
 
-def section_numbers(text: str) -> set[str]:
+@functools.lru_cache(maxsize=64)
+def section_numbers(text: str) -> frozenset[str]:
     """The numbers that headings start with: ``## 5. Title`` -> ``5``, ``### 5.1 T`` -> ``5.1``."""
     nums = set()
     for h in headings(text):
         m = HEADING_NUMBER.match(h)
         if m:
             nums.add(m.group("num"))
-    return nums
+    return frozenset(nums)
 
 
 def slug(heading: str) -> str:
@@ -84,7 +87,8 @@ def slug(heading: str) -> str:
     return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
 
 
-def anchors(text: str) -> set[str]:
+@functools.lru_cache(maxsize=64)
+def anchors(text: str) -> frozenset[str]:
     seen: dict[str, int] = {}
     out = set()
     for h in headings(text):
@@ -92,7 +96,7 @@ def anchors(text: str) -> set[str]:
         n = seen.get(s, 0)
         out.add(s if n == 0 else f"{s}-{n}")
         seen[s] = n + 1
-    return out
+    return frozenset(out)
 
 
 def _line(text: str, pos: int) -> int:
