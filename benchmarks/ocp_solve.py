@@ -64,7 +64,11 @@ LEVERS = [
         pb, des, "fast", fast={"hessian": "exact"})),
     ("fast: + Gauss-Newton Hessian, CasADi VM",
      lambda pb, des: OCP(pb, des, "fast", compile=False)),
-    ("fast (default)", lambda pb, des: get_ocp(pb, des, "fast")),
+    ("fast: QP daqp (dense dual active set)",
+     lambda pb, des: get_ocp(pb, des, "fast", fast={"qpsol": "daqp"})),
+    ("fast: QP hpipm (Riccati interior point)",
+     lambda pb, des: get_ocp(pb, des, "fast", fast={"qpsol": "hpipm"})),
+    ("fast (default: Gauss-Newton, qrqp, compiled)", lambda pb, des: get_ocp(pb, des, "fast")),
 ]
 
 
@@ -234,8 +238,8 @@ def run(steps: int, seed: int, noise: float, with_dompc: bool) -> dict:
         levers[name] = {"median_ms": 1e3 * statistics.median(alone),
                         "max_ms": 1e3 * max(alone), "n_success": ok, "n": len(seq),
                         "median_iterations": statistics.median(its), "max_du0": max(du)}
-    return {"fast_alone_median_ms": levers["fast (default)"]["median_ms"],
-            "fast_alone_max_ms": levers["fast (default)"]["max_ms"], "levers": levers,
+    return {"fast_alone_median_ms": levers[LEVERS[-1][0]]["median_ms"],
+            "fast_alone_max_ms": levers[LEVERS[-1][0]]["max_ms"], "levers": levers,
             "scenario": "paper-case1", "design": des.label, "steps": len(rec["ipopt"]["time"]),
             "seed": seed, "noise": noise, "sqp_compiled": ocps["sqp"].compiled,
             "fast_compiled": ocps["fast"].compiled,

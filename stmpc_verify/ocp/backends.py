@@ -32,7 +32,11 @@ FAST_MAX_ITER = 30
 #: infeasible linearisation at a far-off start otherwise costs seconds).
 FAST_QP_MAX_ITER = 200
 
-#: The levers of the fast backend, each measurable on its own (benchmarks/ocp_solve.py).
+#: The levers of the fast backend, each measurable on its own (benchmarks/ocp_solve.py):
+#: ``hessian`` ("auto": Gauss-Newton for the hard OCP, exact for the soft one; "exact";
+#: "gauss-newton"), ``qpsol`` of the hard OCP ("qrqp"; "daqp" and "hpipm" load in this CasADi
+#: build and were slower on the benchmark, see docs/perf.md §5), the two iteration caps and the
+#: IPOPT ``fallback``.
 FAST_DEFAULTS: dict[str, Any] = {"hessian": "auto", "qpsol": "qrqp",
                                  "max_iter": FAST_MAX_ITER, "qp_max_iter": FAST_QP_MAX_ITER,
                                  "fallback": True}
@@ -40,7 +44,8 @@ FAST_DEFAULTS: dict[str, Any] = {"hessian": "auto", "qpsol": "qrqp",
 
 def solver_options(backend: str, tol: float, max_iter: int, soft: bool,
                    equality: list[bool] | None = None,
-                   fast: dict[str, Any] | None = None) -> dict[str, Any]:
+                   fast: dict[str, Any] | None = None,
+                   structure: tuple[int, int, int] | None = None) -> dict[str, Any]:
     """CasADi ``nlpsol`` options of ``backend``.
 
     Parameters
@@ -59,6 +64,8 @@ def solver_options(backend: str, tol: float, max_iter: int, soft: bool,
         Which constraints are equalities (fatrop).
     fast : dict, optional
         Levers of the fast backend (:data:`FAST_DEFAULTS` keys).
+    structure : (N, nx, nu), optional
+        Stage structure of the hard OCP (the ``hpipm`` QP solver needs it).
 
     Returns
     -------
@@ -82,10 +89,16 @@ def solver_options(backend: str, tol: float, max_iter: int, soft: bool,
     it = max_iter
     if backend == "fast":
         lev = {**FAST_DEFAULTS, **(fast or {})}
-        qp = str(lev["qpsol"])
+        qp = "qrqp" if soft else str(lev["qpsol"])  # the soft OCP carries slacks: qrqp
         it = min(max_iter, int(lev["max_iter"]))
         if qp == "qrqp":
             qp_opts["max_iter"] = int(lev["qp_max_iter"])
+        elif qp == "hpipm" and structure is not None:
+            N, nx, nu = structure
+            qp_opts.update(N=N, nx=[nx] * (N + 1), nu=[nu] * N + [0], ng=[nx] + [1] * N,
+                           hpipm={"mode": "speed", "iter_max": 50,
+                                  "res_g_max": 1e-8, "res_b_max": 1e-8, "res_d_max": 1e-8,
+                                  "res_m_max": 1e-8})
     if qp == "qrqp":
         qp_opts.update(print_iter=False, print_header=False, print_info=False)
     return {"print_time": False, "print_header": False, "print_iteration": False,

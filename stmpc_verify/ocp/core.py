@@ -84,7 +84,7 @@ class OCP:
         self.n_builds = 0
         self._stages = stage_functions(problem, design.frame)
         lay = Layout(self.N, nx, self.nu, problem.model.u_lb, problem.model.u_ub, self.soft,
-                     with_s=self.soft or backend in _SQP)
+                     with_s=self.soft or backend == "sqp")
         self.layout = lay
         self._ix, self._iu, self._isl = lay.ix, lay.iu, lay.isl
         self._with_s, self._stage_g = lay.with_s, lay.stage_g
@@ -92,7 +92,7 @@ class OCP:
         self._bound10 = lay.bound10(design.d)
         self._check = CheckMaps(problem, design.frame, self.N)
         opts = solver_options(backend, self.tol, self.max_iter, self.soft, lay.equality,
-                              self.fast)
+                              self.fast, structure=(self.N, nx, self.nu))
         if backend in _SQP:
             self._build_sqp(compile, opts)
         else:
@@ -123,8 +123,10 @@ class OCP:
         # dropped dynamics curvature (weighted by the large dynamics multipliers) matters
         gn = self.backend == "fast" and (hess == "gauss-newton"
                                          or (hess == "auto" and not self.soft))
-        funs = stage_assembled(self._stages, self.layout, gauss_newton=gn)
-        tag = f"ocp_{self.backend}{'_gn' if gn else ''}_" \
+        hpipm = opts.get("qpsol") == "hpipm"
+        funs = stage_assembled(self._stages, self.layout, gauss_newton=gn,
+                               gap_sign=-1 if hpipm else 1)
+        tag = f"ocp_{self.backend}{'_gn' if gn else ''}{'_neg' if hpipm else ''}_" \
             + re.sub(r"\W", "_", self.problem.model.name)
         use = funs
         if compile is None or compile:

@@ -253,8 +253,8 @@ def sx_nlp(stages: Stages, lay: Layout) -> tuple[dict, ca.Function]:
     return {"x": W, "p": p, "f": J, "g": ca.vertcat(*g)}, ca.Function("cost", [W, p], [J])
 
 
-def stage_assembled(stages: Stages, lay: Layout, gauss_newton: bool = False
-                    ) -> list[ca.Function]:
+def stage_assembled(stages: Stages, lay: Layout, gauss_newton: bool = False,
+                    gap_sign: int = 1) -> list[ca.Function]:
     """``nlp(w, p) -> (f, g)``, ``jac_fg(w, p) -> (f, grad f, g, jac g)`` and
     ``hess_lag(w, p, lam_f, lam_g)``, assembled from the per-stage functions.
 
@@ -262,13 +262,16 @@ def stage_assembled(stages: Stages, lay: Layout, gauss_newton: bool = False
     ----------
     stages : Stages
     lay : Layout
-        Must carry the slacks (``with_s``).
+        With or without the slack variables.
     gauss_newton : bool, optional
         Drop the curvature of the dynamics from the Hessian of the Lagrangian: the cost (6)
         and constraint (10) are quadratic forms of the error, so what remains,
         ``lam_f d2l + lam_c d2c``, is their exact (positive semi-definite for ``lam_c >= 0``)
         Hessian — a generalised Gauss-Newton Hessian (docs/perf.md §2).  The stationarity
         and feasibility tests of the SQP method use the exact gradients either way.
+    gap_sign : {1, -1}, optional
+        Sign of the gap rows: ``x_{j+1} - F`` (1) or ``F - x_{j+1}`` (-1, the ``A B -I``
+        pattern HPIPM's interface expects).
 
     Returns
     -------
@@ -290,17 +293,22 @@ def stage_assembled(stages: Stages, lay: Layout, gauss_newton: bool = False
     lk, glk, Hlk = st.L.map(N)(XN, UN, Xd[:, :N], Ud)
     ck, gck, Hck = st.C.map(N)(X1, Xd[:, 1:], ca.repmat(Pv, 1, N))
     b = [d * N / j for j in range(1, N + 1)]
-    f = ca.sum2(lk) + ck[N - 1] + rho * ca.sum1(ca.vertcat(*S))
+    ws = lay.with_s
+    sgn = -1.0 if gap_sign < 0 else 1.0  # gap row: sgn (x_{j+1} - F(z_j))
+    f = ca.sum2(lk) + ck[N - 1] + (rho * ca.sum1(ca.vertcat(*S)) if ws else 0)
     g = []
     for j in range(N + 1):
         if j < N:
-            g.append(X[j + 1] - Fk[:, j])
-        g.append(X[0] - x_meas if j == 0 else ck[j - 1] - b[j - 1] ** 2 - S[j - 1])
+            g.append(sgn * (X[j + 1] - Fk[:, j]))
+        if j == 0:
+            g.append(X[0] - x_meas)
+        else:
+            g.append(ck[j - 1] - b[j - 1] ** 2 - (S[j - 1] if ws else 0))
     G = ca.vertcat(*g)
     grad = []
     for j in range(N + 1):
         parts = [glk[:, j]] if j < N else [gck[:, N - 1]]
-        if j >= 1:
+        if j >= 1 and ws:
             parts.append(rho)
         grad.append(ca.vertcat(*parts))
     Z = ca.MX
@@ -308,24 +316,24 @@ def stage_assembled(stages: Stages, lay: Layout, gauss_newton: bool = False
     rows = []
     for j in range(N + 1):
         if j < N:
-            blk = -Jk[:, j * (nx + nu):(j + 1) * (nx + nu)]
-            if j >= 1:
+            blk = -sgn * Jk[:, j * (nx + nu):(j + 1) * (nx + nu)]
+            if j >= 1 and ws:
                 blk = ca.horzcat(blk, Z(nx, 1))
-            nxt = ca.horzcat(eye, Z(nx, nzs[j + 1] - nx))
+            nxt = ca.horzcat(sgn * eye, Z(nx, nzs[j + 1] - nx))
             rows.append([blk if k == j else nxt if k == j + 1 else Z(nx, nzs[k])
                          for k in range(N + 1)])
         if j == 0:
             rows.append([ca.horzcat(eye, Z(nx, nu))] + [Z(nx, nzs[k]) for k in range(1, N + 1)])
         else:
             mid = [Z(1, nu)] if j < N else []
-            blk = ca.horzcat(gck[:, j - 1].T, *mid, ca.MX(-1.0))
+            blk = ca.horzcat(gck[:, j - 1].T, *mid, *([ca.MX(-1.0)] if ws else []))
             rows.append([blk if k == j else Z(1, nzs[k]) for k in range(N + 1)])
     JG = ca.blockcat(rows)
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", lay.ng)
     r = lay.rows
     if not gauss_newton:
-        mus = ca.horzcat(*[lam_g[r[j]:r[j] + nx] for j in range(N)])
+        mus = sgn * ca.horzcat(*[lam_g[r[j]:r[j] + nx] for j in range(N)])
         HFk = st.HF.map(N)(XN, UN, mus)
     blocks = []
     for j in range(N + 1):
@@ -335,11 +343,14 @@ def stage_assembled(stages: Stages, lay: Layout, gauss_newton: bool = False
                 Hj = Hj - HFk[:, j * (nx + nu):(j + 1) * (nx + nu)]
             if j >= 1:
                 lc = lam_g[r[j] + nx]
-                Hj = ca.diagcat(Hj + ca.diagcat(lc * Hck[:, (j - 1) * nx:j * nx], Z(nu, nu)),
-                                Z(1, 1))
+                Hj = Hj + ca.diagcat(lc * Hck[:, (j - 1) * nx:j * nx], Z(nu, nu))
+                if ws:
+                    Hj = ca.diagcat(Hj, Z(1, 1))
         else:
             lc = lam_g[r[j]]
-            Hj = ca.diagcat((lam_f + lc) * Hck[:, (N - 1) * nx:N * nx], Z(1, 1))
+            Hj = (lam_f + lc) * Hck[:, (N - 1) * nx:N * nx]
+            if ws:
+                Hj = ca.diagcat(Hj, Z(1, 1))
         blocks.append(Hj)
     H = ca.diagcat(*blocks)
     return [ca.Function("nlp", [W, p], [f, G], ["x", "p"], ["f", "g"]),
