@@ -105,6 +105,7 @@ class ErrorFrame:
         self.model = model
         self.kind = kind
         self._rows: ca.Function | None = None
+        self._matrix: ca.Function | None = None
 
     @property
     def inertial(self) -> bool:
@@ -145,7 +146,10 @@ class ErrorFrame:
         """``T(x_d)`` as an array."""
         if self.inertial:
             return np.eye(self.model.nx)
-        return np.array(ca.DM(self.model.frame_map(ca.DM(np.asarray(x_d, float)))))
+        if self._matrix is None:  # one CasADi function, built once (the map in DM costs ~0.1 ms)
+            xd = ca.SX.sym("x_d", self.model.nx)
+            self._matrix = ca.Function("frame_matrix", [xd], [self.model.frame_map(xd)])
+        return np.asarray(self._matrix(np.asarray(x_d, float)))
 
     def apply(self, x_e: np.ndarray, x_d: np.ndarray) -> np.ndarray:
         """``T(x_d) x_e`` for one error vector."""
