@@ -4,12 +4,13 @@ Modules: :mod:`.transcription` (multiple shooting, layout, the two transcription
 :mod:`.backends` (``ipopt``, ``fatrop``, ``sqp``, ``fast`` and their options),
 :mod:`.codegen` (C code of the stage functions, compiled once per machine),
 :mod:`.solution` (solution record, warm-start shift, numpy re-check), :mod:`.core` (the
-:class:`OCP` object and its content-keyed cache :func:`get_ocp`).
+:class:`OCP` object) and :mod:`.cache` (its content-keyed cache :func:`get_ocp`).
 """
 
 from .backends import BACKENDS, FAST_DEFAULTS
+from .cache import design_key, get_ocp
 from .codegen import CFLAGS, cache_dir, compiled_functions
-from .core import OCP, design_key, get_ocp
+from .core import OCP
 from .solution import FEAS_TOL, OCPSolution
 from .transcription import stage_error
 

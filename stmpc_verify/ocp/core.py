@@ -8,14 +8,11 @@ time; ``success`` is true only if the solver reports convergence **and** the num
 bounds and (10) satisfied within :data:`FEAS_TOL`.  A failed solve is returned with
 ``success = False``; callers decide what to do with it.  Backends: :mod:`.backends`.
 
-:func:`get_ocp` caches the built OCPs on content: the scenario's sha256, a sha256 of the
-design's data, the backend and the soft flag (never on object identity).
+:func:`stmpc_verify.ocp.cache.get_ocp` caches the built OCPs on content.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import re
 import time
 from typing import Any
@@ -249,6 +246,8 @@ class OCP:
         OCP
         """
         if self._fallback is None:
+            from .cache import get_ocp  # noqa: PLC0415 - the cache builds OCP objects
+
             self._fallback = get_ocp(self.problem, self.design, "ipopt", soft=self.soft)
         return self._fallback
 
@@ -370,57 +369,3 @@ class OCP:
         """
         return violation(self.problem, self.design, X, U, S, x, xd, self._bound10, self.soft,
                          self._check)
-
-
-def design_key(design: Any) -> str:
-    """A sha256 of the design's data (``design.content_hash()`` when it has one).
-
-    Parameters
-    ----------
-    design : Design
-
-    Returns
-    -------
-    str
-    """
-    h = getattr(design, "content_hash", None)
-    if callable(h):
-        return str(h())
-    blob = json.dumps(design.to_data(), sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()
-
-
-_CACHE: dict[tuple[str, str, str, bool, str], OCP] = {}
-
-
-def _scenario_key(problem: Any) -> str:
-    """The scenario's sha256 (``Scenario.sha256``; the Problem is built from it alone)."""
-    return str(problem.scenario.sha256())
-
-
-def get_ocp(problem: Any, design: Any, backend: str = "ipopt", soft: bool = False,
-            fast: dict[str, Any] | None = None) -> OCP:
-    """The :class:`OCP` for ``(problem, design, backend, soft)``, built once per process.
-
-    Parameters
-    ----------
-    problem : Problem
-    design : Design
-    backend : str, optional
-    soft : bool, optional
-    fast : dict, optional
-        Levers of the ``fast`` backend (part of the key).
-
-    Returns
-    -------
-    OCP
-        Cached on content: the scenario's sha256, the design's data hash
-        (:func:`design_key`), the backend, the soft flag and the levers.
-    """
-    key = (_scenario_key(problem), design_key(design), str(backend), bool(soft),
-           json.dumps(fast or {}, sort_keys=True))
-    ocp = _CACHE.get(key)
-    if ocp is None:
-        ocp = OCP(problem, design, backend=backend, soft=soft, fast=fast)
-        _CACHE[key] = ocp
-    return ocp

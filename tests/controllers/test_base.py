@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from stmpc_verify import load_problem
-from stmpc_verify.ocp import backends, core
+from stmpc_verify.ocp import backends, cache
 from stmpc_verify.simulate import simulate
 from tests.controllers.test_controllers import lqr_reference_design
 
@@ -19,7 +19,7 @@ def _fallback_rows(res) -> int:  # noqa: ANN001
 def test_failed_fast_solves_fall_back_to_ipopt_and_are_counted(monkeypatch):
     """With the fast backend capped at one SQP iteration every fast solve fails, so every
     solve of a periodic run must end in an IPOPT re-solve, be logged and be counted."""
-    monkeypatch.setattr(core, "_CACHE", {})
+    monkeypatch.setattr(cache, "_CACHE", {})
     monkeypatch.setitem(backends.FAST_DEFAULTS, "max_iter", 1)
     pb = load_problem("paper-case1")
     des = lqr_reference_design(pb)
@@ -32,7 +32,7 @@ def test_failed_fast_solves_fall_back_to_ipopt_and_are_counted(monkeypatch):
 
 
 def test_without_failures_there_is_no_fallback(monkeypatch):
-    monkeypatch.setattr(core, "_CACHE", {})
+    monkeypatch.setattr(cache, "_CACHE", {})
     pb = load_problem("paper-case1")
     des = lqr_reference_design(pb)
     ipopt = simulate(pb, des, "periodic", duration=0.3, backend="ipopt")
