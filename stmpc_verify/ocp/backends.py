@@ -25,8 +25,9 @@ BACKENDS: tuple[str, ...] = ("ipopt", "fatrop", "sqp", "fast")
 PLUGIN: dict[str, str] = {"ipopt": "ipopt", "fatrop": "fatrop", "sqp": "sqpmethod",
                           "fast": "sqpmethod"}
 
-#: SQP iteration cap of the ``fast`` backend (its warm solves take 2-4 iterations).
-FAST_MAX_ITER = 30
+#: SQP iteration cap of the ``fast`` backend: its warm solves take 2-4 iterations, cold
+#: feasible ones 4-10 (30 cold starts near the paper-case1 reference), 2x that is the cap.
+FAST_MAX_ITER = 20
 
 #: Active-set iteration cap per QP of the ``fast`` backend (qrqp's default is 1000; an
 #: infeasible linearisation at a far-off start otherwise costs seconds).

@@ -267,7 +267,8 @@ class OCP:
                 if warm.lam_x is not None and warm.lam_x.size == self.nw:
                     lam_x0 = warm.lam_x
         else:
-            w0 = lay.pack(*self.cold_guess(x, xd, ud), None, self.design.d)
+            Xc, Uc = self.cold_guess(x, xd, ud)
+            w0 = lay.pack(Xc, Uc, self._elastic_slacks(Xc, xd), self.design.d)
         z = np.concatenate([w0, p, lam_x0, lam_g0])
         tic = time.perf_counter()
         try:
@@ -281,6 +282,19 @@ class OCP:
         out = {"x": res[:nw], "f": res[nw], "lam_g": res[nw + 1:nw + 1 + ng],
                "lam_x": res[nw + 1 + ng:]}
         return self._result(out, self._stats(), elapsed, x, t0, xd, p)
+
+    def _elastic_slacks(self, X: np.ndarray, xd: np.ndarray) -> np.ndarray | None:
+        """Soft OCP, cold start: the P-norm slacks that make (10) hold at the guess
+        (``max(0, ||e_j||_P - d N / j)``), so that the first iterate is feasible for the
+        relaxed constraint (the SQP backends; without it their cold soft solve at the
+        infeasible start of ``paper-case1`` fails); ``None`` for the hard OCP and the
+        interior-point backends (their start is pushed into the interior anyway)."""
+        if not self.soft or self.backend not in _SQP:
+            return None
+        E = np.asarray(self.problem.errors.error(X[1:].T, xd[:, 1:]), float)
+        _, E = self._check(X, np.zeros((self.N, self.nu)), E, xd)
+        nrm = np.sqrt(np.maximum(np.einsum("ij,ik,kj->j", E, self.design.P, E), 0.0))
+        return np.maximum(nrm - self._bound10, 0.0)
 
     def _failed(self, status: str, elapsed: float, x: np.ndarray, t0: float,
                 w0: np.ndarray) -> OCPSolution:
