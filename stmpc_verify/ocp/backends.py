@@ -6,9 +6,9 @@
 * ``sqp`` -- CasADi ``sqpmethod``, exact Hessian, active-set QP ``qrqp``, stage-assembled
   compiled derivatives, warm-started with the shifted primal and dual solution.
 * ``fast`` -- as ``sqp`` with the Gauss-Newton Hessian for the hard OCP (docs/perf.md §2; the
-  soft OCP keeps the exact Hessian, ``hessian = "auto"``), an iteration cap of
-  :data:`FAST_MAX_ITER` SQP iterations and :data:`FAST_QP_MAX_ITER` active-set iterations per
-  QP, and a **fallback to IPOPT**: a fast solve that does not converge, or whose solution
+  soft OCP keeps the exact Hessian, ``hessian = "auto"``), iteration caps of
+  :data:`FAST_MAX_ITER` (hard) and :data:`FAST_SOFT_MAX_ITER` (soft) SQP iterations and
+  :data:`FAST_QP_MAX_ITER` active-set iterations per QP, and a **fallback to IPOPT**: a fast solve that does not converge, or whose solution
   fails the numpy re-check, is solved again by IPOPT from the same guess
   (:meth:`stmpc_verify.ocp.OCP.solve`); the returned solution says so (``fallback_from``,
   status ``"fast:<status>>ipopt:<status>"``).
@@ -29,6 +29,10 @@ PLUGIN: dict[str, str] = {"ipopt": "ipopt", "fatrop": "fatrop", "sqp": "sqpmetho
 #: feasible ones 4-10 (30 cold starts near the paper-case1 reference), 2x that is the cap.
 FAST_MAX_ITER = 20
 
+#: SQP iteration cap of the ``fast`` soft OCP: a cold soft solve from elastic slacks at the
+#: infeasible start of paper-case1 takes 25 iterations.
+FAST_SOFT_MAX_ITER = 40
+
 #: Active-set iteration cap per QP of the ``fast`` backend (qrqp's default is 1000; an
 #: infeasible linearisation at a far-off start otherwise costs seconds).
 FAST_QP_MAX_ITER = 200
@@ -39,7 +43,8 @@ FAST_QP_MAX_ITER = 200
 #: build and were slower on the benchmark, see docs/perf.md §5), the two iteration caps and the
 #: IPOPT ``fallback``.
 FAST_DEFAULTS: dict[str, Any] = {"hessian": "auto", "qpsol": "qrqp",
-                                 "max_iter": FAST_MAX_ITER, "qp_max_iter": FAST_QP_MAX_ITER,
+                                 "max_iter": FAST_MAX_ITER, "soft_max_iter": FAST_SOFT_MAX_ITER,
+                                 "qp_max_iter": FAST_QP_MAX_ITER,
                                  "fallback": True}
 
 
@@ -91,7 +96,7 @@ def solver_options(backend: str, tol: float, max_iter: int, soft: bool,
     if backend == "fast":
         lev = {**FAST_DEFAULTS, **(fast or {})}
         qp = "qrqp" if soft else str(lev["qpsol"])  # the soft OCP carries slacks: qrqp
-        it = min(max_iter, int(lev["max_iter"]))
+        it = min(max_iter, int(lev["soft_max_iter"] if soft else lev["max_iter"]))
         if qp == "qrqp":
             qp_opts["max_iter"] = int(lev["qp_max_iter"])
         elif qp == "hpipm" and structure is not None:
@@ -102,7 +107,9 @@ def solver_options(backend: str, tol: float, max_iter: int, soft: bool,
                                   "res_m_max": 1e-8})
     if qp == "qrqp":
         qp_opts.update(print_iter=False, print_header=False, print_info=False)
+    # show_eval_warnings: a NaN at a trial point (a random H5 start) is the solver's business;
+    # a failed solve is still reported through its status
     return {"print_time": False, "print_header": False, "print_iteration": False,
-            "print_status": False, "qpsol": qp, "max_iter": it, "tol_pr": tol,
+            "print_status": False, "show_eval_warnings": False, "qpsol": qp, "max_iter": it, "tol_pr": tol,
             "tol_du": tol * (100.0 if soft else 1.0), "convexify_strategy": "none",
             "error_on_fail": False, "calc_lam_p": False, "qpsol_options": qp_opts}
