@@ -234,13 +234,25 @@ class Design:
         """Inverse of :meth:`to_data`.
 
         Records written before ``wbar_gain`` and ``L_evidence`` existed are read too:
-        ``wbar_gain = wbar / eta`` and the evidence from the ``L_source`` label.
+        ``wbar_gain = wbar / eta`` (refused at ``eta = 0``, where it is undetermined) and the
+        evidence from the ``L_source`` label.
+
+        Parameters
+        ----------
+        data : dict
+            From :meth:`to_data` (or a certificate's ``quantities.design``).
+
+        Returns
+        -------
+        Design
         """
         eta = float(data["eta"])
         gain = data.get("wbar_gain")
         if gain is None:
-            wbar = float(data["wbar"])
-            gain = wbar / eta if eta > 0 else 0.0
+            if not eta > 0:
+                raise ValueError("a record without wbar_gain issued at eta = 0 does not "
+                                 "determine w_bar; recompute wbar_gain from P (wbar_gain())")
+            gain = float(data["wbar"]) / eta
         ev = data.get("L_evidence")
         if ev is None:
             ev = legacy_evidence(str(data.get("L_source", "")))
@@ -265,6 +277,12 @@ class Design:
     def content_hash(self) -> str:
         """sha256 of :meth:`to_json`: equal for equal designs, usable as a cache key."""
         return hashlib.sha256(self.to_json().encode()).hexdigest()
+
+    def ocp_key(self) -> str:
+        """sha256 of the fields the OCP is built from (``P``, ``K``, ``frame``, ``d``): designs
+        that differ only in trigger constants or ``eta`` share one OCP."""
+        data = {"P": self.P.tolist(), "K": self.K.tolist(), "frame": self.frame, "d": self.d}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
 def _frozen(a: Any) -> np.ndarray:

@@ -65,14 +65,6 @@ class ErrorSystem:
             e[i] = wrap_angle(e[i])
         return e
 
-    def frame_matrix(self, x_d: np.ndarray) -> np.ndarray:
-        """``T(x_d)`` with ``e_ref = T x_e`` (:class:`ErrorFrame`; needs the model's frame
-        map)."""
-        return ErrorFrame(self.model, "reference").matrix(x_d)
-
-    def to_frame(self, x_e: np.ndarray, x_d: np.ndarray, frame: Frame) -> np.ndarray:
-        """Express an inertial error in the chosen frame (:class:`ErrorFrame`)."""
-        return ErrorFrame(self.model, frame).apply(x_e, x_d)
 
 class ErrorFrame:
     """The map from the inertial error to the design-frame error, ``e = T(x_d) x_e``

@@ -35,9 +35,8 @@ belong together, and every rule is a few lines next to its neighbours.
 
 from __future__ import annotations
 
-import hashlib
 import operator
-from collections import OrderedDict
+import weakref
 from collections.abc import Callable, Sequence
 
 import casadi as ca
@@ -372,22 +371,27 @@ def _ceil(v) -> float:  # noqa: ANN001
     return float("nan") if x != x else x
 
 
-_CACHE: OrderedDict[str, IntervalProgram] = OrderedDict()
-_CACHE_SIZE = 128
+_CACHE: weakref.WeakKeyDictionary[ca.Function, IntervalProgram] = weakref.WeakKeyDictionary()
 
 
 def compile_interval(f: ca.Function) -> IntervalProgram:
-    """The :class:`IntervalProgram` of ``f``, compiled once per function *content* (LRU cache
-    keyed by the sha256 of ``f.serialize()``, so equal functions share one program)."""
-    key = hashlib.sha256(f.serialize().encode()).hexdigest()
-    hit = _CACHE.get(key)
-    if hit is not None:
-        _CACHE.move_to_end(key)
-        return hit
-    prog = IntervalProgram(f)
-    _CACHE[key] = prog
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
+    """The :class:`IntervalProgram` of ``f``, compiled once per function object.
+
+    The cache holds the function weakly: an entry lives exactly as long as its function, so
+    no identity can be reused while cached and nothing is kept alive by the cache.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        An ``SX`` function.
+
+    Returns
+    -------
+    IntervalProgram
+    """
+    prog = _CACHE.get(f)
+    if prog is None:
+        prog = _CACHE[f] = IntervalProgram(f)
     return prog
 
 

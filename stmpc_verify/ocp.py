@@ -762,18 +762,33 @@ class OCP:
 _PLUGIN = {"ipopt": "ipopt", "fatrop": "fatrop", "sqp": "sqpmethod"}
 
 
-_CACHE: dict[tuple[int, int, str, bool], OCP] = {}
+_CACHE: dict[tuple[str, str, str, bool], OCP] = {}
 
 
 def get_ocp(problem: Problem, design: Design, backend: str = "ipopt",
             soft: bool = False) -> OCP:
     """The :class:`OCP` for ``(problem, design, backend, soft)``, built once per process.
 
-    The cache key is the identity of ``problem`` and ``design`` (both are built once and kept
-    by their callers); the cache holds references to them, so the identities stay valid."""
-    key = (id(problem), id(design), str(backend), bool(soft))
+    The cache key is content: the scenario's sha256, :meth:`Design.ocp_key` (the fields the
+    OCP is built from), the backend and the mode; designs that differ only in ``eta`` or the
+    trigger constants share one OCP.
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    backend : str
+        One of :data:`BACKENDS`.
+    soft : bool
+        The exact-L1 soft OCP.
+
+    Returns
+    -------
+    OCP
+    """
+    key = (problem.scenario.sha256(), design.ocp_key(), str(backend), bool(soft))
     ocp = _CACHE.get(key)
-    if ocp is None or ocp.problem is not problem or ocp.design is not design:
+    if ocp is None:
         ocp = OCP(problem, design, backend=backend, soft=soft)
         _CACHE[key] = ocp
     return ocp

@@ -88,6 +88,12 @@ def load_design(problem: Problem, certificate: str | None) -> Design:
     data = cert.quantities.get("design")
     if not isinstance(data, dict):
         raise ScenarioError("certificate", "has no quantities.design")
+    if "wbar_gain" not in data and {"P", "frame"} <= set(data):
+        # a record from before wbar_gain: derive it from P exactly (shared layer, no offline)
+        from .design import wbar_gain
+
+        data = {**data, "wbar_gain": wbar_gain(problem, np.asarray(data["P"], float),
+                                               str(data["frame"]))}
     try:
         return Design.from_data(data)
     except (KeyError, TypeError, ValueError) as exc:

@@ -290,7 +290,19 @@ class Scenario(_Strict):
         return tomli_w.dumps(self.to_data())
 
     def with_updates(self, updates: dict[str, Any]) -> Scenario:
-        """A new validated scenario with dotted-path updates, e.g. ``{"disturbance.eta": 0.01}``."""
+        """A new structurally validated scenario with dotted-path updates, e.g.
+        ``{"disturbance.eta": 0.01}`` (the model-dependent checks run in
+        :func:`stmpc_verify.problem.build`).
+
+        Parameters
+        ----------
+        updates : dict
+            Dotted field path -> new value.
+
+        Returns
+        -------
+        Scenario
+        """
         data = self.to_data()
         for path, value in updates.items():
             node = data

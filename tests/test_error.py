@@ -28,7 +28,7 @@ def test_error_wraps_heading_and_f_e_vanishes_on_reference() -> None:
 def test_frame_matrix_is_orthogonal_and_rotates_position() -> None:
     p = load_problem("paper-case1")
     xd = p.reference.state(0.0)
-    T = p.errors.frame_matrix(xd)
+    T = p.frame("reference").matrix(xd)
     np.testing.assert_allclose(T @ T.T, np.eye(6), atol=1e-14)
     # the position error along the path heading becomes a pure along-track error
     e = np.zeros(6)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..certificate import Certificate
-from ..errors import ScenarioError, SolverError
+from ..errors import SolverError
 from ..problem import build
 from ..scenario import Scenario, load_scenario
 from .outputs import write_outputs
@@ -147,11 +147,12 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
         run(half)
 
     def run_tuned(case: str) -> None:
-        try:
-            tuned = load_scenario(f"{case}-tuned")
-        except ScenarioError as exc:
-            print(f"{case}-tuned: no built-in tuned scenario ({exc})", flush=True)
+        from ..scenario import builtin_scenarios
+
+        if f"{case}-tuned" not in builtin_scenarios():
+            print(f"{case}-tuned: no built-in tuned scenario", flush=True)
             return
+        tuned = load_scenario(f"{case}-tuned")
         cert = run(tuned)
         if cert is None:
             return

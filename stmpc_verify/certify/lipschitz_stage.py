@@ -17,6 +17,7 @@ from ..conditions import (
     reachable_radius,
 )
 from ..design import ConstantEvidence, Design
+from ..offline.design import paper_constant
 from ..problem import Problem
 from .common import StageData, rounded
 
@@ -37,10 +38,7 @@ def lipschitz_report(problem: Problem, term: Any, seed: int, data: StageData
 
     sc = problem.scenario
     rep = lipschitz_constants(problem, term.P, term.frame, seed=seed)
-    if sc.lipschitz.use == "paper":
-        L, ev, source = float(sc.lipschitz.paper_value), ConstantEvidence.PAPER, "paper"  # type: ignore[arg-type]
-    else:
-        L, ev, source = trigger_constant_from_report(rep, term.frame)
+    L, ev, source = paper_constant(problem) or trigger_constant_from_report(rep, term.frame)
     lip: dict[str, Any] = {}
     for q in ("l2", "LP", "mu"):
         lip[q] = {}

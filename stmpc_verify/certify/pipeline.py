@@ -85,10 +85,12 @@ class _Stages:
         if self.progress is not None:
             self.progress(name, text, None)
         tic = time.perf_counter()
-        yield
-        self.timings[name] = time.perf_counter() - tic
-        if self.progress is not None:
-            self.progress(name, text, self.timings[name])
+        try:
+            yield
+        finally:   # the end event also when the stage raises (bad input, Ctrl-C)
+            self.timings[name] = time.perf_counter() - tic
+            if self.progress is not None:
+                self.progress(name, text, self.timings[name])
 
 
 class _FailFast(Exception):
@@ -137,7 +139,8 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
     s_region, s_h5, s_thm = seeds(seed, 3)
     data = StageData()
     design = None
-    inp = None
+    inp = probe_inp = fc = None
+    probe = StageData()
     bound = sc.trigger.bound
 
     def gate() -> None:
@@ -155,17 +158,18 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
         data.checks.append(set_containment(problem, design, rep))
         with st.stage("frame", "eigenvalue bounds along the reference"):
             fc = frame_constants(problem, design)
+        gate()
         if fail_fast:
             # cheap first: the closed forms need no OCP (the Theorem-1 check, which needs one,
-            # is left out of this probe); a required one that fails stops the pipeline here
+            # is left out of this probe); a required one that fails stops the pipeline here,
+            # and the certificate then carries every check the probe evaluated
             with st.stage("closed-forms-probe", "closed forms before the OCP stages"):
-                probe = StageData()
-                closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON}, probe)
+                probe_inp = closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON},
+                                     probe)
             req = required_checks(bound)
-            early = [c for c in probe.checks if c.verdict == "fails" and c.id in req
-                     and not c.id.startswith("theorem1")]
-            if early:
-                data.checks.extend(early)
+            if any(c.verdict == "fails" and c.id in req for c in probe.checks
+                   if not c.id.startswith("theorem1")):
+                data.checks.extend(c for c in probe.checks if not c.id.startswith("theorem1"))
                 raise _FailFast
         gate()
         with st.stage("region", "Assumption 2 on X_r, structural check, H4"):
@@ -197,6 +201,17 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             inp = closed_forms(problem, design, fc, lhs, data)
             eta_and_map(problem, design, fc, inp, data, region_r)
     except _FailFast:
+        if inp is None and probe_inp is None and fc is not None:
+            # stopped before the probe: its closed forms are cheap and give the quantities
+            probe_inp = closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON}, probe)
+            data.checks.extend(c for c in probe.checks if not c.id.startswith("theorem1"))
+        if inp is None and probe_inp is not None:   # quantities of the design, no eta search
+            inp = probe_inp
+            data.quantities.setdefault("closed_form_inputs", probe.quantities.get(
+                "closed_form_inputs"))
+            data.quantities.update({"eta_max": None, "eta_max_closed_form": None,
+                                    "eta_max_per_check": {},
+                                    "eta_max_blockers": ["not computed: fail-fast"]})
         data.notes.append("fail-fast: stopped after a stage that failed a required check ("
                           + ", ".join(_required_failed(data, bound)) + ")")
         done = {c.id for c in data.checks}

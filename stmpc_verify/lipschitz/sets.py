@@ -37,7 +37,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..error import ErrorFrame
 from ..errors import ScenarioError
 from ..interval import IntervalDomainError, interval_eval
 from ..problem import Problem
@@ -177,7 +176,7 @@ class MatrixFunction:
         if self.frame == "inertial":
             A = J
         else:
-            fr = ErrorFrame(m, "reference")
+            fr = self.problem.frame("reference")
             T = ca.SX(fr.matrix_sx(xd))
             Tdot = fr.rate_sx(xd, m.f(xd, ud, w0))
             A = Tdot @ T.T + T @ J @ T.T

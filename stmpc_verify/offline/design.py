@@ -12,7 +12,8 @@ from typing import Any
 from ..design import ConstantEvidence, Design, make_design
 from ..problem import Problem
 
-__all__ = ["design_from_scenario", "design_from_terminal", "make_design", "trigger_constant"]
+__all__ = ["design_from_scenario", "design_from_terminal", "make_design", "paper_constant",
+           "trigger_constant"]
 
 
 def trigger_constant(problem: Problem, P: Any, frame: str,
@@ -35,13 +36,32 @@ def trigger_constant(problem: Problem, P: Any, frame: str,
         The paper's value (evidence ``paper``) when ``lipschitz.use = "paper"``, else
         :func:`stmpc_verify.lipschitz.trigger_lipschitz`.
     """
-    sc = problem.scenario
-    if sc.lipschitz.use == "paper":
-        return float(sc.lipschitz.paper_value), ConstantEvidence.PAPER, "paper"  # type: ignore[arg-type]
+    paper = paper_constant(problem)
+    if paper is not None:
+        return paper
     from ..lipschitz import trigger_lipschitz
 
     tc = trigger_lipschitz(problem, P, frame, seed=seed)
     return tc.value, tc.evidence, tc.label
+
+
+def paper_constant(problem: Problem) -> tuple[float, ConstantEvidence, str] | None:
+    """The paper's ``l_f`` as the trigger constant when ``lipschitz.use = "paper"``, else
+    ``None``.
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    (float, ConstantEvidence, str) or None
+        Value, evidence ``paper`` (nothing backs it) and label.
+    """
+    sc = problem.scenario
+    if sc.lipschitz.use != "paper":
+        return None
+    return float(sc.lipschitz.paper_value), ConstantEvidence.PAPER, "paper"  # type: ignore[arg-type]
 
 
 def design_from_terminal(problem: Problem, term: Any, L: float, L_evidence: ConstantEvidence,

@@ -29,6 +29,21 @@ def test_fail_fast_stops_before_the_ocp_stages(fast_cert) -> None:  # noqa: ANN0
     assert skipped and all(c.verdict == "inconclusive" for c in skipped)
     assert "H5.toolkit" in {c.id for c in skipped}
     assert cert.solver_settings["fail_fast"] is True
+    computed = {c.id for c in cert.checks if c.note != FAIL_FAST_REASON}
+    assert {"lemma2.gronwall", "A3.sharp"} <= computed   # the probe's checks are kept as computed
+
+
+def test_a_fail_fast_certificate_validates_and_renders(fast_cert, tmp_path) -> None:  # noqa: ANN001
+    import json
+
+    from stmpc_verify.certificate import validate_certificate_data
+    from stmpc_verify.certify import write_outputs
+
+    cert, _ = fast_cert
+    validate_certificate_data(json.loads(cert.to_json()))
+    assert cert.quantities["eta_max"] is None
+    path, pages = write_outputs(cert, tmp_path, tmp_path)
+    assert path.exists() and (pages / "index.html").exists()
 
 
 def test_progress_reports_start_and_end_of_every_stage(fast_cert) -> None:  # noqa: ANN001

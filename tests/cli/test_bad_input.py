@@ -116,3 +116,27 @@ def test_show_and_scenarios_succeed() -> None:
     assert json.loads(res.stdout)["terminal"]["d"] == 0.16
     res = run_cli("show", "tests/data/toy-scenario.toml")
     assert res.returncode == 0 and 'factory = "tests.toy_models:damped_point"' in res.stdout
+
+
+MODEL_CASES = [c for c in CASES if c[0] in ("Q wrong shape", "missing user module",
+                                            "x0 wrong length")]
+
+
+@pytest.mark.parametrize("command", [["certify", "--quiet"], ["simulate", "--duration", "0.1"],
+                                     ["compare", "--duration", "0.1"]])
+@pytest.mark.parametrize("label, path, value, match", MODEL_CASES,
+                         ids=[c[0] for c in MODEL_CASES])
+def test_model_checks_exit_2_in_every_command(tmp_path: Path, command: list[str], label: str,
+                                              path: str, value, match: str) -> None:  # noqa: ANN001
+    """The checks that need the model run once, when the command builds the problem: every
+    command that takes a scenario reports them as bad input."""
+    import re
+
+    f = tmp_path / "bad.toml"
+    f.write_text(tomli_w.dumps(_set(_base(), path, value)))
+    res = run_cli(command[0], str(f), *command[1:], "--out", str(tmp_path / "out"))
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert re.search(match, err), err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("*.json"))

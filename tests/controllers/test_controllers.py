@@ -26,7 +26,7 @@ def lqr_reference_design(problem: Problem, *, L: float = 1.86, eta: float | None
     """Paper P, LQR K at x_d(0) on the reference-frame error (r_d(0) = 0 for case 1, so the
     frame's own rotation does not enter the linearisation at t = 0)."""
     A, B = model_jacobians(problem, 0.0)
-    Tm = problem.errors.frame_matrix(problem.reference.state(0.0))
+    Tm = problem.frame("reference").matrix(problem.reference.state(0.0))
     K, _, _ = control.lqr(Tm @ A @ Tm.T, Tm @ B, problem.Q, problem.R)
     return make_design(problem, problem.P_given, np.asarray(K), L=L, L_source="test",
                        frame="reference", eta=eta)

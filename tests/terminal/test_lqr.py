@@ -58,10 +58,10 @@ def test_reference_frame_linearisation_has_rotation_term(case1, t: float) -> Non
     # numpy frame matrix along the (unwrapped) reference -- an independent path.
     A_in, B_in = linearize_error(case1, t, "inertial")
     A_ref, B_ref = linearize_error(case1, t, "reference")
-    T = case1.errors.frame_matrix(case1.reference.state(t))
+    T = case1.frame("reference").matrix(case1.reference.state(t))
     h = 1e-5
-    Tdot = (case1.errors.frame_matrix(case1.reference.state(t + h))
-            - case1.errors.frame_matrix(case1.reference.state(t - h))) / (2 * h)
+    Tdot = (case1.frame("reference").matrix(case1.reference.state(t + h))
+            - case1.frame("reference").matrix(case1.reference.state(t - h))) / (2 * h)
     assert np.allclose(B_ref, T @ B_in, atol=1e-12)
     assert np.allclose(A_ref, T @ A_in @ T.T + Tdot @ T.T, atol=1e-7)
     assert np.abs(Tdot).max() > 0

@@ -86,7 +86,7 @@ def test_case1_sdp_passes_recheck_along_the_reference(case1_sdp) -> None:
     Q, R = problem.Q, problem.R
     for t in np.linspace(0.05, problem.scenario.simulation.duration + problem.T - 0.05, 23):
         A, B = linearize_error(problem, float(t), "reference")
-        T = problem.errors.frame_matrix(problem.reference.state(float(t)))
+        T = problem.frame("reference").matrix(problem.reference.state(float(t)))
         AK = A - B @ term.K
         N = AK.T @ term.P + term.P @ AK + T @ Q @ T.T + term.K.T @ R @ term.K
         assert np.linalg.eigvalsh(0.5 * (N + N.T)).max() < 0
