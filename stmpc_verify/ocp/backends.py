@@ -8,8 +8,9 @@
 * ``fast`` -- as ``sqp`` with the Gauss-Newton Hessian for the hard OCP (docs/perf.md §2; the
   soft OCP keeps the exact Hessian, ``hessian = "auto"``), iteration caps of
   :data:`FAST_MAX_ITER` (hard) and :data:`FAST_SOFT_MAX_ITER` (soft) SQP iterations and
-  :data:`FAST_QP_MAX_ITER` active-set iterations per QP, and a **fallback to IPOPT**: a fast solve that does not converge, or whose solution
-  fails the numpy re-check, is solved again by IPOPT from the same guess
+  :data:`FAST_QP_MAX_ITER` active-set iterations per QP, and a **fallback to IPOPT**: a fast
+  solve that does not converge, or whose solution fails the numpy re-check, is solved again by
+  IPOPT from the same guess
   (:meth:`stmpc_verify.ocp.OCP.solve`); the returned solution says so (``fallback_from``,
   status ``"fast:<status>>ipopt:<status>"``).
 """
@@ -110,6 +111,7 @@ def solver_options(backend: str, tol: float, max_iter: int, soft: bool,
     # show_eval_warnings: a NaN at a trial point (a random H5 start) is the solver's business;
     # a failed solve is still reported through its status
     return {"print_time": False, "print_header": False, "print_iteration": False,
-            "print_status": False, "show_eval_warnings": False, "qpsol": qp, "max_iter": it, "tol_pr": tol,
+            "print_status": False, "show_eval_warnings": False, "qpsol": qp, "max_iter": it,
+            "tol_pr": tol,
             "tol_du": tol * (100.0 if soft else 1.0), "convexify_strategy": "none",
             "error_on_fail": False, "calc_lam_p": False, "qpsol_options": qp_opts}

@@ -1,6 +1,6 @@
 """The process-wide cache of built OCPs, keyed on content (never on object identity): the
-scenario's sha256, the design's content hash, the backend, the soft flag and the backend
-options (docs/perf.md §1)."""
+scenario's sha256, :meth:`Design.ocp_key <stmpc_verify.design.Design.ocp_key>`, the backend,
+the soft flag and the backend options (docs/perf.md §1)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ from .core import OCP
 
 
 def design_key(design: Any) -> str:
-    """A sha256 of the design's data (``design.content_hash()`` when it has one).
+    """A sha256 of the design fields the OCP is built from (``Design.ocp_key``: ``P``, ``K``,
+    ``frame``, ``d``), so designs that differ only in ``eta`` or the trigger constants share
+    one OCP; ``content_hash()`` or the data's hash for a record without it.
 
     Parameters
     ----------
@@ -22,9 +24,10 @@ def design_key(design: Any) -> str:
     -------
     str
     """
-    h = getattr(design, "content_hash", None)
-    if callable(h):
-        return str(h())
+    for name in ("ocp_key", "content_hash"):
+        h = getattr(design, name, None)
+        if callable(h):
+            return str(h())
     blob = json.dumps(design.to_data(), sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -53,8 +56,8 @@ def get_ocp(problem: Any, design: Any, backend: str = "ipopt", soft: bool = Fals
     Returns
     -------
     OCP
-        Cached on content: the scenario's sha256, the design's data hash
-        (:func:`design_key`), the backend, the soft flag and the levers.
+        Cached on content: the scenario's sha256, :func:`design_key`, the backend, the soft
+        flag and the levers.
     """
     key = (_scenario_key(problem), design_key(design), str(backend), bool(soft),
            json.dumps(fast or {}, sort_keys=True))

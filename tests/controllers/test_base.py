@@ -21,6 +21,7 @@ def test_failed_fast_solves_fall_back_to_ipopt_and_are_counted(monkeypatch):
     solve of a periodic run must end in an IPOPT re-solve, be logged and be counted."""
     monkeypatch.setattr(cache, "_CACHE", {})
     monkeypatch.setitem(backends.FAST_DEFAULTS, "max_iter", 1)
+    monkeypatch.setitem(backends.FAST_DEFAULTS, "soft_max_iter", 1)
     pb = load_problem("paper-case1")
     des = lqr_reference_design(pb)
     res = simulate(pb, des, "periodic", duration=0.3, backend="fast")
