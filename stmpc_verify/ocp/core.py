@@ -123,7 +123,9 @@ class OCP:
         hpipm = opts.get("qpsol") == "hpipm"
         funs = stage_assembled(self._stages, self.layout, gauss_newton=gn,
                                gap_sign=-1 if hpipm else 1)
-        tag = f"ocp_{self.backend}{'_gn' if gn else ''}{'_neg' if hpipm else ''}_" \
+        # the name only labels the file; the cache key is the source's hash (same source: same
+        # library, e.g. the soft OCP of sqp and fast)
+        tag = f"ocp_sqp{'_gn' if gn else ''}{'_neg' if hpipm else ''}_" \
             + re.sub(r"\W", "_", self.problem.model.name)
         use = funs
         if compile is None or compile:
