@@ -108,7 +108,7 @@ def build(sc: Scenario) -> Problem:
     ScenarioError
         For shapes that do not match the model, non-PD weights, bad bounds, bad paths.
     """
-    model = load_model(sc.model.factory, sc.model.params)
+    model = load_model(sc.model.factory, sc.model.params, search_dir=sc.source_dir)
     nx, nu = model.nx, model.nu
     lb = model.u_lb if sc.inputs.lower is None else np.asarray(sc.inputs.lower, float)
     ub = model.u_ub if sc.inputs.upper is None else np.asarray(sc.inputs.upper, float)
@@ -146,7 +146,15 @@ def build(sc: Scenario) -> Problem:
                             "map; use frame = 'inertial'")
     t = ca.SX.sym("t")
     t_max = sc.simulation.duration + sc.horizon.T + 1.0
-    ref = Reference(model, _path(sc, t), t, t_max)
+    if sc.trajectory.kind == "constant":
+        ref = Reference.constant(model, sc.trajectory.x_eq or [], sc.trajectory.u_eq or [],
+                                 t, t_max)
+    elif model.reference is None:
+        raise ScenarioError("trajectory.kind", f"model {model.name!r} has no planar-path "
+                            f"reference builder, so path kind {sc.trajectory.kind!r} cannot be "
+                            "used; give a regulation problem: kind = 'constant' with x_eq, u_eq")
+    else:
+        ref = Reference(model, _path(sc, t), t, t_max)
     return Problem(scenario=sc, model=model, reference=ref, errors=ErrorSystem(model),
                    Q=Q, R=R, P_given=P, x0=x0)
 

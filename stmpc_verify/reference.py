@@ -1,7 +1,12 @@
-"""Reference trajectory ``x_d(t)``, feed-forward ``u_d(t)`` (spec sec. 3).
+"""Reference trajectory ``x_d(t)``, feed-forward ``u_d(t)`` (docs/math.md §3).
 
-Built once from the model's reference builder and a planar path; derivatives by CasADi AD.
-The heading reference is unwrapped (continuous) along the path.
+Two kinds:
+
+* a planar path: built once from the model's reference builder and the path; derivatives by
+  CasADi AD; the heading reference is unwrapped along the path and a path whose speed reaches
+  zero is rejected (heading and feed-forward undefined there);
+* a constant equilibrium (regulation, :meth:`Reference.constant`): ``x_d = x_eq``,
+  ``u_d = u_eq`` with ``f(x_eq, u_eq, 0) = 0`` checked (no speed check: there is no path).
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from .models import Model
 
 #: Grid step used to unwrap the heading and to scan for zero speed.
 _SCAN_STEP = 0.005
+#: An equilibrium is accepted when ``|f_i(x_eq, u_eq, 0)| <= EQ_TOL * (1 + |x_eq|_inf)``.
+EQ_TOL = 1e-8
 
 
 @dataclass
@@ -25,8 +32,9 @@ class Reference:
     Parameters
     ----------
     model : Model
-    path : casadi.SX
-        2x1 path expression in the symbol ``t``.
+    path : casadi.SX or None
+        2x1 path expression in the symbol ``t``; ``None`` for a constant reference (use
+        :meth:`constant`).
     t : casadi.SX
         The time symbol.
     t_max : float
@@ -38,6 +46,8 @@ class Reference:
     path: ca.SX
     t: ca.SX
     t_max: float
+    x_eq: np.ndarray | None = None
+    u_eq: np.ndarray | None = None
     _xd: ca.Function = field(init=False, repr=False)
     _ud: ca.Function = field(init=False, repr=False)
     _dxd: ca.Function = field(init=False, repr=False)
@@ -45,19 +55,69 @@ class Reference:
     _psi_unwrapped: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        x_d, u_d = self.model.reference(self.path, self.t)
+        if self.path is None:
+            if self.x_eq is None or self.u_eq is None:
+                raise ValueError("a Reference needs a path or (x_eq, u_eq)")
+            x_d = ca.SX(ca.DM(np.asarray(self.x_eq, float))) + 0 * self.t
+            u_d = ca.SX(ca.DM(np.asarray(self.u_eq, float))) + 0 * self.t
+            self._speed = None
+        else:
+            x_d, u_d = self.model.reference(self.path, self.t)
+            self._speed = ca.Function("speed", [self.t],
+                                      [ca.norm_2(ca.jacobian(self.path, self.t))])
         self._xd = ca.Function("x_d", [self.t], [x_d])
         self._ud = ca.Function("u_d", [self.t], [u_d])
         self._dxd = ca.Function("dx_d", [self.t], [ca.jacobian(x_d, self.t)])
-        self._speed = ca.Function("speed", [self.t], [ca.norm_2(ca.jacobian(self.path, self.t))])
         self._scan(self.t_max)
+
+    @property
+    def is_constant(self) -> bool:
+        """True for a regulation problem (constant equilibrium reference)."""
+        return self.path is None
+
+    @classmethod
+    def constant(cls, model: Model, x_eq: list[float] | np.ndarray,
+                 u_eq: list[float] | np.ndarray, t: ca.SX, t_max: float) -> Reference:
+        """A regulation reference ``x_d = x_eq``, ``u_d = u_eq`` (docs/math.md §3).
+
+        Raises
+        ------
+        ScenarioError
+            ``trajectory.x_eq``/``u_eq`` of the wrong length, ``u_eq`` outside the input
+            bounds, or ``f(x_eq, u_eq, 0) != 0`` (not an equilibrium; the residual of the
+            worst state is named with its unit).
+        """
+        x = np.asarray(x_eq, float)
+        u = np.asarray(u_eq, float)
+        if x.shape != (model.nx,):
+            raise ScenarioError("trajectory.x_eq", f"has {x.size} entries, expected {model.nx} "
+                                f"({', '.join(model.state_names)})")
+        if u.shape != (model.nu,):
+            raise ScenarioError("trajectory.u_eq", f"has {u.size} entries, expected {model.nu} "
+                                f"({', '.join(model.input_names)})")
+        out = (u < model.u_lb) | (u > model.u_ub)
+        if np.any(out):
+            i = int(np.argmax(out))
+            raise ScenarioError("trajectory.u_eq", f"{model.input_names[i]} = {u[i]:g} "
+                                f"{model.input_units[i]} is outside the input bounds "
+                                f"[{model.u_lb[i]:g}, {model.u_ub[i]:g}]")
+        res = np.array(model.f(x, u, np.zeros(model.nw)), float).ravel()
+        tol = EQ_TOL * (1.0 + float(np.max(np.abs(x), initial=0.0)))
+        if not np.all(np.isfinite(res)) or np.max(np.abs(res)) > tol:
+            i = int(np.argmax(np.where(np.isfinite(res), np.abs(res), np.inf)))
+            unit = model.state_units[i]
+            raise ScenarioError("trajectory.x_eq", f"(x_eq, u_eq) is not an equilibrium: "
+                                f"f(x_eq, u_eq, 0) = {res[i]:.3g} {unit}/s in "
+                                f"d{model.state_names[i]}/dt (tolerance {tol:.1e})")
+        return cls(model, None, t, t_max, x_eq=x, u_eq=u)
 
     # -- scanning -------------------------------------------------------------------------
     def _scan(self, t_max: float) -> None:
         n = int(np.ceil(t_max / _SCAN_STEP)) + 1
         grid = np.linspace(0.0, max(t_max, _SCAN_STEP), max(n, 2))
-        speed = np.array(self._speed.map(grid.size)(grid)).ravel()
-        self._check_speed(grid, speed)
+        if self._speed is not None:  # zero-speed check: path-based references only
+            speed = np.array(self._speed.map(grid.size)(grid)).ravel()
+            self._check_speed(grid, speed)
         self._grid = grid
         h = self.model.heading_index
         if h is not None:

@@ -22,6 +22,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     field_validator,
     model_validator,
@@ -32,6 +33,11 @@ from .errors import ScenarioError
 SCENARIO_SCHEMA = "stmpc-verify/scenario/1"
 
 MatrixSpec = list[float] | list[list[float]]
+
+#: Largest accepted ``disturbance.eta``: a bound on ``||G w||_2`` in the units of ``dx/dt``
+#: (for the Falcon AUV m/s^2 and rad/s^2). 1e6 is far beyond any physical disturbance, and
+#: above about 1e154 the closed forms (``eta**2`` in Lemma 2) overflow a float.
+ETA_LIMIT = 1e6
 
 
 class _Strict(BaseModel):
@@ -46,17 +52,35 @@ class ModelSpec(_Strict):
 
 
 class TrajectorySpec(_Strict):
-    """Planar reference path (spec sec. 3, 7)."""
+    """The reference: a planar path (spec sec. 3, 7) or a constant equilibrium (regulation).
 
-    kind: Literal["sine", "figure-eight", "line", "circle", "expr"] = "sine"
+    ``kind = "constant"`` is a regulation problem: the reference is the equilibrium
+    ``x_d(t) = x_eq`` with input ``u_d(t) = u_eq``, checked when the problem is built to satisfy
+    ``f(x_eq, u_eq, 0) = 0`` and ``u_eq`` inside the input bounds; it needs no planar path
+    and no reference builder in the model (the zero-speed check applies to paths only).
+    """
+
+    kind: Literal["sine", "figure-eight", "line", "circle", "expr", "constant"] = "sine"
     params: dict[str, float] = Field(default_factory=dict)
     x: str | None = Field(None, description="x_d(t) expression (kind = 'expr')")
     y: str | None = Field(None, description="y_d(t) expression (kind = 'expr')")
+    x_eq: list[float] | None = Field(None, description="equilibrium state (kind = 'constant')")
+    u_eq: list[float] | None = Field(None, description="equilibrium input (kind = 'constant')")
 
     @model_validator(mode="after")
     def _expr_fields(self) -> TrajectorySpec:
         from .paths import BUILTIN_PATH_PARAMS
 
+        if self.kind == "constant":
+            if self.x_eq is None or self.u_eq is None:
+                raise ValueError("kind 'constant' (regulation) needs both 'x_eq' (equilibrium "
+                                 "state) and 'u_eq' (its input)")
+            if self.params or self.x is not None or self.y is not None:
+                raise ValueError("kind 'constant' takes only 'x_eq' and 'u_eq' (no params, "
+                                 "no 'x'/'y')")
+            return self
+        if self.x_eq is not None or self.u_eq is not None:
+            raise ValueError(f"'x_eq'/'u_eq' are only for kind 'constant', not {self.kind!r}")
         if self.kind == "expr":
             if not self.x or not self.y:
                 raise ValueError("kind 'expr' needs both 'x' and 'y' expressions in t")
@@ -112,11 +136,21 @@ class InputsSpec(_Strict):
 class DisturbanceSpec(_Strict):
     """Declared bound ``eta`` on ``||n||_2`` and the profile used in simulation (spec sec. 8)."""
 
-    eta: float = Field(0.003, ge=0)
+    eta: float = Field(0.003, ge=0,
+                       description="bound on ||G w||_2 (units of dx/dt); at most ETA_LIMIT")
     profile: Literal["sinusoidal", "constant", "random", "none"] = "sinusoidal"
     direction: list[float] | None = None
     n_modes: int = Field(4, ge=1)
     max_frequency: float = Field(1.0, gt=0)
+
+    @field_validator("eta")
+    @classmethod
+    def _eta_limit(cls, v: float) -> float:
+        if v > ETA_LIMIT:
+            raise ValueError(f"{v:g} is above the accepted limit {ETA_LIMIT:g} (a bound on "
+                             "||G w||_2 in the units of dx/dt; larger values are not physical "
+                             "and overflow the closed forms)")
+        return v
 
 
 class TerminalSpec(_Strict):
@@ -247,6 +281,14 @@ class Scenario(_Strict):
         description="field path -> why the value is our assumption (not from the paper)")
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+    #: Folder of the scenario file (searched first for a user model ``module:factory``); not
+    #: part of the data or the hash.
+    _source_dir: str | None = PrivateAttr(None)
+
+    @property
+    def source_dir(self) -> str | None:
+        """Folder of the file the scenario was loaded from (``None`` for built-ins/data)."""
+        return self._source_dir
 
     @field_validator("schema_")
     @classmethod
@@ -293,7 +335,8 @@ class Scenario(_Strict):
             for k in keys[:-1]:
                 node = node.setdefault(k, {})
             node[keys[-1]] = value
-        return scenario_from_data(data, source=f"{self.name} (updated)")
+        return scenario_from_data(data, source=f"{self.name} (updated)",
+                                  source_dir=self._source_dir)
 
 
 def _has_field(sc: BaseModel, dotted: str) -> bool:
@@ -342,12 +385,17 @@ def _first_error(exc: ValidationError) -> ScenarioError:
     return ScenarioError(loc or "scenario", msg)
 
 
-def scenario_from_data(data: dict[str, Any], source: str = "<data>") -> Scenario:
-    """Validate plain data into a :class:`Scenario` (structure) and the built problem (model)."""
+def scenario_from_data(data: dict[str, Any], source: str = "<data>",
+                       source_dir: str | Path | None = None) -> Scenario:
+    """Validate plain data into a :class:`Scenario` (structure) and the built problem (model).
+
+    ``source_dir`` (the scenario file's folder) is searched first for a user model module.
+    """
     try:
         sc = Scenario.model_validate(data)
     except ValidationError as exc:
         raise _first_error(exc) from None
+    sc._source_dir = None if source_dir is None else str(Path(source_dir).resolve())
     from .problem import build  # cross-checks that need the model
 
     build(sc)
@@ -366,13 +414,26 @@ def builtin_scenarios() -> dict[str, str]:
 
 
 def _read_file(path: Path) -> dict[str, Any]:
-    text = path.read_text()
+    """Parse a scenario file: bad input (not UTF-8, empty, not TOML/JSON) is a ScenarioError."""
     try:
-        if path.suffix == ".json":
-            return json.loads(text)
-        return tomllib.loads(text)
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(str(path), f"not a text scenario file: byte {exc.start} is not "
+                            "UTF-8 (is it a binary file?)") from None
+    except OSError as exc:
+        raise ScenarioError(str(path), f"cannot read the file: {exc.strerror}") from None
+    if not text.strip():
+        raise ScenarioError(str(path), "the scenario file is empty")
+    try:
+        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        raise ScenarioError(str(path), f"not valid {path.suffix[1:].upper()}: {exc}") from None
+        kind = "JSON" if path.suffix == ".json" else "TOML"
+        raise ScenarioError(str(path), f"not valid {kind}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(str(path), "a scenario must be a table/object at the top level")
+    if not data:
+        raise ScenarioError(str(path), "the scenario file is empty (only comments)")
+    return data
 
 
 def load_scenario(ref: str | Path) -> Scenario:
@@ -389,7 +450,7 @@ def load_scenario(ref: str | Path) -> Scenario:
                             f"({', '.join(builtins)}) nor an existing file")
     if path.is_dir():
         raise ScenarioError("scenario", f"{ref_s!r} is a directory, expected a .toml file")
-    return scenario_from_data(_read_file(path), source=ref_s)
+    return scenario_from_data(_read_file(path), source=ref_s, source_dir=path.parent)
 
 
 def matrix(spec: MatrixSpec, n: int, field: str, *, pd: bool = True) -> np.ndarray:

@@ -13,10 +13,16 @@ Contract honoured by every :class:`Model` (checked by :meth:`Model.validate`):
   ``f(x, u, w) = f(x, u, 0) + G w``.  The declared bound ``eta`` of a scenario bounds
   ``||G w||_2`` (spec sec. 2: ``n = col(0, M^-1 n_r)``).
 * ``u_lb``/``u_ub`` are the componentwise input bounds (the set ``U``).
-* ``reference(p, t)`` maps a planar path ``p(t)`` (a 2x1 CasADi ``SX`` expression in the
-  scalar ``SX`` symbol ``t``) to the reference state ``x_d(t)`` and feed-forward ``u_d(t)`` as
-  ``SX`` expressions such that ``dx_d/dt = f(x_d, u_d, 0)``.  Derivatives of ``p`` must be
-  taken by automatic differentiation (:func:`path_derivatives`).
+* ``reference(p, t)`` (optional) maps a planar path ``p(t)`` (a 2x1 CasADi ``SX``
+  expression in the scalar ``SX`` symbol ``t``) to the reference state ``x_d(t)`` and
+  feed-forward ``u_d(t)`` as ``SX`` expressions such that ``dx_d/dt = f(x_d, u_d, 0)``.
+  Derivatives of ``p`` must be taken by automatic differentiation (:func:`path_derivatives`).
+  A model without a planar path (a pendulum, a tank, any textbook regulation problem) sets
+  ``reference=None`` and gives its reference in the scenario instead, as a constant
+  equilibrium: ``[trajectory] kind = "constant"``, ``x_eq = [...]``, ``u_eq = [...]``; the
+  toolkit checks ``f(x_eq, u_eq, 0) = 0`` and that ``u_eq`` respects the input bounds.
+* ``state_names``/``state_units`` (and the input ones) label every report, figure and
+  tracking metric; use ``"-"`` for a dimensionless state.
 * ``angle_states`` lists state indices whose error is wrapped to ``(-pi, pi]``.
 * ``frame_map(x_d)`` (optional) returns an orthogonal ``nx x nx`` matrix ``T`` (CasADi
   expression) so that ``T (x - x_d)`` is the reference-frame error (spec sec. 3).
@@ -55,8 +61,9 @@ class Model:
         Constant disturbance channel, ``nx x nw``.
     u_lb, u_ub : numpy.ndarray
         Componentwise input bounds.
-    reference : callable
-        ``(p, t) -> (x_d, u_d)`` from a planar path (see module docstring).
+    reference : callable or None
+        ``(p, t) -> (x_d, u_d)`` from a planar path (see module docstring); ``None`` for a
+        model used only with constant (regulation) references.
     angle_states : tuple of int
         Indices of angle states (errors wrapped to ``(-pi, pi]``).
     heading_index : int or None
@@ -77,7 +84,7 @@ class Model:
     G: np.ndarray
     u_lb: np.ndarray
     u_ub: np.ndarray
-    reference: ReferenceBuilder
+    reference: ReferenceBuilder | None = None
     angle_states: tuple[int, ...] = ()
     heading_index: int | None = None
     frame_map: FrameMap | None = None
@@ -155,8 +162,9 @@ class Model:
         for i in self.angle_states:
             if not 0 <= i < nx:
                 raise ScenarioError(f"{where}.angle_states", f"index {i} out of range")
-        if not callable(self.reference):
-            raise ScenarioError(f"{where}.reference", "must be callable (p, t) -> (x_d, u_d)")
+        if self.reference is not None and not callable(self.reference):
+            raise ScenarioError(f"{where}.reference", "must be callable (p, t) -> (x_d, u_d) "
+                                "or None (constant references only)")
         return self
 
 
