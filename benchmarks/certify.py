@@ -28,7 +28,7 @@ def main() -> None:
     print(f"certify {args.scenario}  (cpus: {os.cpu_count()})")
     for k in range(args.repeat):
         tic = time.perf_counter()
-        cert = certify(args.scenario, show_progress=False)
+        cert = certify(args.scenario)
         wall = time.perf_counter() - tic
         print(f"\nrun {k + 1}: verdict {cert.verdict}")
         total = cert.timings["total"]

@@ -25,8 +25,7 @@ from __future__ import annotations
 import contextlib
 import math
 import platform
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -60,6 +59,7 @@ from .conditions import (
 from .design import Design, design_from_terminal, make_design, trigger_constant
 from .errors import ScenarioError, SolverError
 from .problem import Problem, build
+from .progress import ProgressCallback, Stages
 from .scenario import Scenario, load_scenario
 
 #: Packages whose versions every certificate records.
@@ -74,30 +74,6 @@ MAP_R, MAP_ETA = 36, 36
 TIME_GRID = 2001
 #: Smallest disturbance bound the eta_max search considers (below it: "no eta").
 ETA_FLOOR = 1e-120
-
-
-# -- progress ---------------------------------------------------------------------------------
-class Stages:
-    """Times named stages; shows a rich spinner per stage when stderr is a terminal."""
-
-    def __init__(self, show: bool | None = None) -> None:
-        from rich.console import Console
-
-        self.console = Console(stderr=True)
-        self.show = self.console.is_terminal if show is None else show
-        self.timings: dict[str, float] = {}
-
-    @contextlib.contextmanager
-    def stage(self, name: str, text: str) -> Iterator[None]:
-        tic = time.perf_counter()
-        if self.show:
-            with self.console.status(f"[bold]{name}[/]: {text}", spinner="dots"):
-                yield
-        else:
-            yield
-        self.timings[name] = time.perf_counter() - tic
-        if self.show and self.timings[name] > 1.0:
-            self.console.print(f"  [green]done[/] {name:<13} {self.timings[name]:6.1f} s  {text}")
 
 
 # -- results of the stages --------------------------------------------------------------------
@@ -557,7 +533,7 @@ def inputs_from_data(d: dict[str, Any]) -> ClosedFormInputs:
 
 # -- the pipeline --------------------------------------------------------------------------------
 def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
-            show_progress: bool | None = None) -> Certificate:
+            progress: ProgressCallback | None = None) -> Certificate:
     """Certify a scenario: run every stage, evaluate every check, decide the verdict.
 
     Parameters
@@ -566,15 +542,17 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
         A validated scenario, a built-in name or a path.
     seed : int, optional
         Overrides ``scenario.seed`` (recorded in the certificate).
-    show_progress : bool, optional
-        Rich progress on stderr (default: when stderr is a terminal).
+    progress : callable, optional
+        ``progress(stage, text, seconds)`` called at the start (``seconds=None``) and end of
+        every stage (:class:`stmpc_verify.progress.Progress` on stderr in the CLI); silent
+        by default.
 
     Raises
     ------
     ScenarioError
         Bad input.
     """
-    st = Stages(show_progress)
+    st = Stages(progress)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if seed is not None:
         if seed < 0:
@@ -769,7 +747,7 @@ def at_half_eta(cert: Certificate, sc: Scenario) -> Scenario:
 
 
 def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("reports"),
-              cases: tuple[str, ...] = AUDIT_CASES, show_progress: bool | None = None
+              cases: tuple[str, ...] = AUDIT_CASES, progress: ProgressCallback | None = None
               ) -> dict[str, Certificate]:
     """Regenerate every shipped certificate and report (``stmpc-verify certify-audit``).
 
@@ -785,7 +763,7 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
 
     def run(sc: Scenario) -> Certificate | None:
         try:
-            cert = certify(sc, show_progress=show_progress)
+            cert = certify(sc, progress=progress)
         except SolverError as exc:
             print(f"{sc.name:<34} FAILED: {exc}", flush=True)
             return None
@@ -802,7 +780,7 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
         if cert is None:
             return
         variant = certifiable_variant(cert, computed)
-        probe = certify(variant, show_progress=show_progress)
+        probe = certify(variant, progress=progress)
         try:
             half = at_half_eta(probe, variant)
         except SolverError as exc:

@@ -1,13 +1,17 @@
 """Subcommands ``certify``, ``report`` and ``certify-audit`` (registered with
 :func:`stmpc_verify.cli.command`).
 
-* ``stmpc-verify certify SCENARIO [--out DIR] [--seed N]`` writes ``DIR/<name>.json`` and
-  ``DIR/<name>/index.md``, ``index.html`` (default: ``certificates/<name>.json`` and
-  ``reports/<name>/``); exit 0 when certified, 1 when not (or inconclusive), 2 on bad input.
+* ``stmpc-verify certify SCENARIO [--out DIR] [--seed N] [--quiet]`` writes
+  ``DIR/<name>.json`` and ``DIR/<name>/index.md``, ``index.html`` (default DIR:
+  ``stmpc-verify-out/``, an untracked working folder -- never the shipped audit); exit 0 when
+  certified, 1 when not (or inconclusive), 2 on bad input, 3 on an internal error.
 * ``stmpc-verify report CERT.json [--out DIR]`` renders the pages again from a certificate
-  (default ``reports/<name>/``; with ``--out``, ``DIR/<name>/``).
+  into ``DIR/<name>/`` (default ``stmpc-verify-out/``).
 * ``stmpc-verify certify-audit [--certificates DIR] [--reports DIR]`` regenerates the shipped
-  audit (paper cases with the paper's P, with computed ingredients, and at half eta_max).
+  audit in ``certificates/`` and ``reports/`` (the only command that writes there).
+
+Progress: one line per stage on stderr (a rich spinner on a terminal, plain lines with the
+stage's time otherwise); ``--quiet`` silences it (:mod:`stmpc_verify.progress`).
 """
 
 from __future__ import annotations
@@ -18,14 +22,18 @@ from pathlib import Path
 from .cli import EXIT_NOT_CERTIFIED, EXIT_OK, command
 from .errors import ScenarioError
 
+#: Where ``certify`` and ``report`` write without ``--out`` (listed in .gitignore).
+WORK_DIR = Path("stmpc-verify-out")
+
 
 def _cfg_certify(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="built-in name or path to a scenario .toml")
     p.add_argument("--out", type=Path, default=None,
                    help="write DIR/<name>.json and DIR/<name>/index.{md,html} "
-                        "(default: certificates/ and reports/)")
+                        f"(default: {WORK_DIR}/, an untracked working folder)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (default: one line per stage with its time)")
 
 
 def _run_certify(args: argparse.Namespace) -> int:
@@ -33,10 +41,15 @@ def _run_certify(args: argparse.Namespace) -> int:
 
     if args.seed is not None and args.seed < 0:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
-    cert = certify(args.scenario, seed=args.seed, show_progress=False if args.quiet else None)
-    json_dir = args.out if args.out is not None else Path("certificates")
-    rep_dir = args.out if args.out is not None else Path("reports")
-    path, pages = write_outputs(cert, json_dir, rep_dir)
+    from .progress import progress_for
+
+    prog = progress_for(args.quiet, "certify")
+    try:
+        cert = certify(args.scenario, seed=args.seed, progress=prog)
+    finally:
+        prog.close()
+    out = args.out if args.out is not None else WORK_DIR
+    path, pages = write_outputs(cert, out, out)
     print(f"{cert.name}: {cert.verdict}")
     for r in cert.verdict_reasons:
         print(f"  - {r}")
@@ -47,7 +60,7 @@ def _run_certify(args: argparse.Namespace) -> int:
 def _cfg_report(p: argparse.ArgumentParser) -> None:
     p.add_argument("certificate", type=Path, help="a certificate .json")
     p.add_argument("--out", type=Path, default=None,
-                   help="write DIR/<name>/index.{md,html} (default: reports/)")
+                   help=f"write DIR/<name>/index.{{md,html}} (default: {WORK_DIR}/)")
 
 
 def _run_report(args: argparse.Namespace) -> int:
@@ -55,7 +68,7 @@ def _run_report(args: argparse.Namespace) -> int:
     from .report import render_report
 
     cert = load_certificate(args.certificate)
-    out = render_report(cert, (args.out or Path("reports")) / cert.name)
+    out = render_report(cert, (args.out or WORK_DIR) / cert.name)
     print(f"report: {out / 'index.html'}")
     return EXIT_OK
 
@@ -65,12 +78,19 @@ def _cfg_audit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reports", type=Path, default=Path("reports"))
     p.add_argument("--case", action="append", default=None,
                    help="only this built-in case (repeatable; default paper-case1, paper-case2)")
+    p.add_argument("--quiet", action="store_true", help="no per-stage progress on stderr")
 
 
 def _run_audit(args: argparse.Namespace) -> int:
     from .certify import AUDIT_CASES, run_audit
+    from .progress import progress_for
 
-    run_audit(args.certificates, args.reports, tuple(args.case or AUDIT_CASES))
+    prog = progress_for(args.quiet, "audit")
+    try:
+        run_audit(args.certificates, args.reports, tuple(args.case or AUDIT_CASES),
+                  progress=prog)
+    finally:
+        prog.close()
     return EXIT_OK
 
 

@@ -19,8 +19,8 @@ import sys
 import tempfile
 import time
 import traceback
-from pathlib import Path
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from . import __version__
 from .errors import ScenarioError, SolverError

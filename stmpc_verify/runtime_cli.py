@@ -2,13 +2,15 @@
 
 ``stmpc-verify simulate SCENARIO [--controller NAME] [--duration S] [--eta X] [--seed N]
 [--out DIR] [--certificate CERT] [--backend B] [--set KEY=VALUE ...]`` writes into ``DIR``
-(default ``sim-<scenario>-<controller>``): ``log.npz`` and ``log.csv`` (format:
-:mod:`stmpc_verify.simlog`), ``summary.json`` (keys: :mod:`stmpc_verify.simulate`) and the
+(default ``stmpc-verify-out/sim-<scenario>-<controller>``, an untracked working folder):
+``log.npz`` and ``log.csv`` (format: :mod:`stmpc_verify.simlog`), ``summary.json`` (keys:
+:mod:`stmpc_verify.simulate`) and the
 figures ``path.png``, ``states.png``, ``errors.png``, ``inputs.png``, ``intervals.png``,
 ``samples.png`` (analogues of the paper's Figs. 2-7).
 
 ``stmpc-verify compare SCENARIO [--out DIR] [...]`` runs the four controllers and writes
-``compare.json``, ``compare.md`` (:mod:`stmpc_verify.compare`) and ``paths.png``; ``--logs``
+``compare.json``, ``compare.md`` (:mod:`stmpc_verify.compare`) and ``paths.png`` (default
+``stmpc-verify-out/compare-<scenario>``); ``--logs``
 also keeps every controller's log and summary under ``DIR/<controller>/``.
 
 The design comes from ``--certificate`` (``quantities.design`` of a certificate issued for the
@@ -32,6 +34,9 @@ from .errors import ScenarioError
 from .io import atomic_write_json, atomic_write_text, atomic_write_with
 from .problem import Problem, build
 from .simlog import SimLog
+
+#: Default output folder of ``simulate``/``compare`` (untracked, listed in .gitignore).
+WORK_DIR = Path("stmpc-verify-out")
 
 
 # -- shared options ----------------------------------------------------------------------------
@@ -97,8 +102,11 @@ def load_design(problem: Problem, certificate: str | None) -> Design:
 def _check_floats(args: argparse.Namespace) -> None:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ScenarioError("--duration", f"must be a finite number > 0, got {args.duration}")
-    if args.eta is not None and not (math.isfinite(args.eta) and args.eta >= 0):
-        raise ScenarioError("--eta", f"must be a finite number >= 0, got {args.eta}")
+    from .scenario import ETA_LIMIT
+
+    if args.eta is not None and not (math.isfinite(args.eta) and 0 <= args.eta <= ETA_LIMIT):
+        raise ScenarioError("--eta", f"must be a finite number in [0, {ETA_LIMIT:g}] (a bound "
+                            f"on ||G w||_2 in the units of dx/dt), got {args.eta}")
     if args.seed is not None and args.seed < 0:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
 
@@ -254,7 +262,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     _check_floats(args)
     problem = load_run_problem(args)
     design = load_design(problem, args.certificate)
-    out = Path(args.out or f"sim-{problem.scenario.name}-{args.controller}")
+    out = Path(args.out or WORK_DIR / f"sim-{problem.scenario.name}-{args.controller}")
     with _Progress() as prog:
         res = simulate(problem, design, args.controller, duration=args.duration, eta=args.eta,
                        seed=args.seed, backend=args.backend,
@@ -284,7 +292,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     _check_floats(args)
     problem = load_run_problem(args)
     design = load_design(problem, args.certificate)
-    out = Path(args.out or f"compare-{problem.scenario.name}")
+    out = Path(args.out or WORK_DIR / f"compare-{problem.scenario.name}")
     with _Progress() as prog:
         data, results = run_compare(problem, design, duration=args.duration, eta=args.eta,
                                     seed=args.seed, backend=args.backend, progress=prog.update)
