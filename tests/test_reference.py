@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -102,3 +104,66 @@ def test_user_model_reference() -> None:
     m = load_model("tests.toy_models:damped_point")
     ref = _ref(m, "circle", {"radius": 2.0, "omega": 0.2})
     assert _residual(m, ref, np.linspace(0, 40, 801)) < 1e-8
+
+
+# -- constant (regulation) references (issue 11) ------------------------------------------------
+def _vdp_scenario(**traj: object):  # noqa: ANN202
+    import tomllib
+
+    from stmpc_verify.scenario import scenario_from_data
+
+    here = Path(__file__).resolve().parent / "data" / "regulation"
+    data = tomllib.loads((here / "vdp-regulation.toml").read_text())
+    data["trajectory"].update(traj)
+    return scenario_from_data(data, source_dir=here)
+
+
+def test_constant_reference_is_the_equilibrium() -> None:
+    from stmpc_verify.problem import build
+
+    pb = build(_vdp_scenario())
+    ts = np.linspace(0.0, 30.0, 7)
+    assert pb.reference.is_constant
+    np.testing.assert_allclose(pb.reference.state(ts), np.tile([[0.5], [0.0]], (1, 7)))
+    np.testing.assert_allclose(pb.reference.input(2.0), [0.5])
+    np.testing.assert_allclose(pb.reference.derivative(ts), 0.0)
+    xdot = np.array(pb.model.f(pb.reference.state(1.0), pb.reference.input(1.0), 0.0))
+    np.testing.assert_allclose(xdot, 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("traj, field, needle", [
+    ({"u_eq": [0.4]}, "trajectory.x_eq", "not an equilibrium"),   # broken: f(x_eq, u_eq) != 0
+    ({"x_eq": [0.5]}, "trajectory.x_eq", "expected 2"),
+    ({"u_eq": [3.0], "x_eq": [3.0, 0.0]}, "trajectory.u_eq", "outside the input bounds"),
+    ({"kind": "circle", "x_eq": None, "u_eq": None}, "trajectory.kind", "no planar-path"),
+    ({"x_eq": None}, "trajectory", "needs both"),
+])
+def test_constant_reference_bad_input(traj: dict, field: str, needle: str) -> None:
+    traj = {k: v for k, v in traj.items()}
+    from stmpc_verify.scenario import scenario_from_data
+
+    if any(v is None for v in traj.values()):
+        import tomllib
+
+        here = Path(__file__).resolve().parent / "data" / "regulation"
+        data = tomllib.loads((here / "vdp-regulation.toml").read_text())
+        for k, v in traj.items():
+            if v is None:
+                data["trajectory"].pop(k, None)
+            else:
+                data["trajectory"][k] = v
+        with pytest.raises(ScenarioError, match=needle) as err:
+            scenario_from_data(data, source_dir=here)
+    else:
+        with pytest.raises(ScenarioError, match=needle) as err:
+            _vdp_scenario(**traj)
+    assert err.value.field.startswith(field)
+
+
+def test_zero_speed_check_still_applies_to_paths() -> None:
+    from stmpc_verify.scenario import load_scenario
+
+    with pytest.raises(ScenarioError, match="speed reaches 0"):
+        load_scenario("paper-case1").with_updates(
+            {"trajectory.kind": "expr", "trajectory.x": "1", "trajectory.y": "0",
+             "trajectory.params": {}})
