@@ -676,6 +676,10 @@ def _quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
         "c": inp.c, "c_star": inp.c_star,
         "eig_P": np.linalg.eigvalsh(design.P).tolist(),
         "state_names": list(problem.model.state_names),
+        "state_units": list(problem.model.state_units),
+        "input_names": list(problem.model.input_names),
+        "input_units": list(problem.model.input_units),
+        "x0_error_P": _x0_error_P(problem, design),
         "eig_Q": np.linalg.eigvalsh(problem.Q).tolist(),
         "paper_P": None if problem.P_given is None else problem.P_given.tolist(),
         "delta_min": {k: {"value": _fin(v), "capped": _fin(min(v, problem.T))}
@@ -684,6 +688,13 @@ def _quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
     }
     q.update(data.quantities)
     return q
+
+
+def _x0_error_P(problem: Problem, design: Design) -> float:
+    """``||x0 - x_d(0)||_P`` in the design's frame (``<= r``: x0 starts inside X_r)."""
+    xd0 = np.asarray(problem.reference.state(0.0), float)
+    e = design.frame_matrix(problem, xd0) @ problem.error(problem.x0, 0.0)
+    return float(np.sqrt(max(float(e @ design.P @ e), 0.0)))
 
 
 def _fin(v: float) -> float | None:

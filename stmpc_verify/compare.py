@@ -101,6 +101,11 @@ def _t(v: float | None) -> str:
 def compare_markdown(data: dict[str, Any]) -> str:
     """``compare.md``: the per-controller table and, for ``paper-case1``, Table 2 discussed."""
     ds = data["design"]
+    tr0 = next(iter(data["controllers"].values()), {}).get("tracking", {})
+    pos_states = tr0.get("position_states") or ["x", "y"]
+    pos_unit = tr0.get("position_unit", "m")
+    pos_name = "pos" if pos_unit == "m" else f"norm e({', '.join(pos_states)})"
+    iae_unit = f"{pos_unit} s" if pos_unit not in ("-", "mixed") else f"{pos_unit}, times s"
     lines = [
         f"# Controller comparison: `{data['scenario']['name']}`",
         "",
@@ -116,7 +121,8 @@ def compare_markdown(data: dict[str, Any]) -> str:
         "",
         "| controller | OCP solves | solves before X_r | samples | samples before X_r | "
         "t enter X_r (s) | "
-        "RMSE pos (m) | IAE pos (m s) | peak input | solve median (ms) | solve max (ms) | "
+        f"RMSE {pos_name} ({pos_unit}) | IAE {pos_name} ({iae_unit}) | peak input | "
+        "solve median (ms) | solve max (ms) | "
         "failures | soft solves |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -136,7 +142,8 @@ def compare_markdown(data: dict[str, Any]) -> str:
         "*solves before X_r* = solves before the first sample at which the measured "
         "||x_e||_P <= r (for `stmpc` / `bound-stmpc` the dual-mode switch, after which no OCP "
         "is solved); *samples* = state measurements / transmissions (triggers included); "
-        "RMSE / IAE of the Euclidean position error on the plant grid; solve times are wall "
+        f"RMSE / IAE of the Euclidean norm of the errors of {pos_states[0]} and {pos_states[1]} "
+        "(for a path model the position error) on the plant grid; solve times are wall "
         "times (hard + soft fallback) on this machine.",
     ]
     if "table2" in data:

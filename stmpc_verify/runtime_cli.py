@@ -139,6 +139,24 @@ class _Progress:
         self.bar.update(self.tasks[name], completed=j)
 
 
+def _rmse_text(tr: dict[str, Any]) -> str:
+    """``position_rmse`` in the model's words: "position RMSE 0.1 m" for a planar position,
+    "RMSE of ||(e_x1, e_x2)|| 0.1 (-)" for other states (never a wrong unit)."""
+    states = tr.get("position_states") or ["x", "y"]
+    unit = tr.get("position_unit", "m")
+    v = tr["position_rmse"]
+    if unit == "m":
+        return f"position RMSE {v:.4g} m"
+    return f"RMSE of ||(e_{states[0]}, e_{states[1]})|| {v:.4g} ({unit})"
+
+
+def _label(names: dict[str, Any], units: dict[str, Any], kind: str, i: int) -> str:
+    """Axis label "name (unit)" from the log's meta (unit omitted when unknown)."""
+    nm = names[kind][i]
+    un = (units.get(kind) or [None] * (i + 1))[i] if units else None
+    return f"{nm} ({un})" if un else nm
+
+
 # -- figures -----------------------------------------------------------------------------------
 def _plt():  # noqa: ANN202
     import matplotlib
@@ -158,6 +176,7 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
     """The run's figures (paper Figs. 2-7 analogues) into ``out``."""
     plt = _plt()
     names = log.meta["names"]
+    units = log.meta.get("units", {})
     ctrl = summary["controller"]
     tt = log.trigger_times
     files: list[Path] = []
@@ -166,7 +185,8 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
     ax.plot(log.x_d[:, 0], log.x_d[:, 1], "k--", lw=1, label="reference")
     ax.plot(log.x[:, 0], log.x[:, 1], lw=1.5, label=ctrl)
     ax.plot(log.x[log.trigger, 0], log.x[log.trigger, 1], "o", ms=3, label="triggers (OCP)")
-    ax.set_xlabel(f"{names['state'][0]}"), ax.set_ylabel(f"{names['state'][1]}")
+    ax.set_xlabel(_label(names, units, "state", 0))
+    ax.set_ylabel(_label(names, units, "state", 1))
     ax.set_aspect("equal", adjustable="datalim"), ax.legend(), ax.grid(alpha=0.3)
     ax.set_title(f"{summary['scenario']['name']}: path ({ctrl})")
     files.append(out / "path.png")
@@ -182,7 +202,7 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
                 a.plot(log.t, ref[:, i], "k--", lw=0.8, label="reference")
             for t in tt:
                 a.axvline(t, color="tab:red", lw=0.4, alpha=0.4)
-            a.set_ylabel(names["state"][i]), a.grid(alpha=0.3)
+            a.set_ylabel(_label(names, units, "state", i)), a.grid(alpha=0.3)
         np.atleast_1d(axs)[0].set_title(f"{title} (red: trigger instants)")
         np.atleast_1d(axs)[-1].set_xlabel("t (s)")
         files.append(out / fname)
@@ -195,7 +215,7 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
         a.plot(log.t, log.u_d[:, i], "k--", lw=0.8, label="feed-forward")
         a.axhline(problem.model.u_ub[i], color="gray", lw=0.8)
         a.axhline(problem.model.u_lb[i], color="gray", lw=0.8)
-        a.set_ylabel(names["input"][i]), a.grid(alpha=0.3)
+        a.set_ylabel(_label(names, units, "input", i)), a.grid(alpha=0.3)
     np.atleast_1d(axs)[0].legend(loc="upper right")
     np.atleast_1d(axs)[0].set_title("inputs with bounds")
     np.atleast_1d(axs)[-1].set_xlabel("t (s)")
@@ -227,17 +247,41 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
     return files
 
 
+#: Line styles of the compared controllers (distinguishable also in grey print).
+_STYLES = [("tab:blue", "-"), ("tab:orange", "--"), ("tab:green", "-."), ("tab:red", ":"),
+           ("tab:purple", (0, (5, 1, 1, 1)))]
+
+
 def write_compare_figure(results: dict[str, Any], out: Path) -> Path:
+    """``paths.png``: an overview with every controller (own colour and line style) and one
+    panel per controller against the reference, axes in the model's names and units."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 5))
     first = next(iter(results.values())).log
-    ax.plot(first.x_d[:, 0], first.x_d[:, 1], "k--", lw=1, label="reference")
-    for name, res in results.items():
-        ax.plot(res.log.x[:, 0], res.log.x[:, 1], lw=1.2, label=name)
-    ax.set_aspect("equal", adjustable="datalim"), ax.grid(alpha=0.3), ax.legend()
-    names = first.meta["names"]["state"]
-    ax.set_xlabel(names[0]), ax.set_ylabel(names[1])
-    ax.set_title("paths of the four controllers")
+    names = first.meta["names"]
+    units = first.meta.get("units", {})
+    n = len(results)
+    fig = plt.figure(figsize=(11, 4.2 + 2.6 * ((n + 1) // 2)))
+    grid = fig.add_gridspec(1 + (n + 1) // 2, 2, height_ratios=[1.6] + [1] * ((n + 1) // 2))
+    ax = fig.add_subplot(grid[0, :])
+    ax.plot(first.x_d[:, 0], first.x_d[:, 1], "k-", lw=2.2, alpha=0.35, label="reference")
+    for k, (name, res) in enumerate(results.items()):
+        col, ls = _STYLES[k % len(_STYLES)]
+        ax.plot(res.log.x[:, 0], res.log.x[:, 1], color=col, ls=ls, lw=1.3, label=name)
+    ax.set_aspect("equal", adjustable="datalim"), ax.grid(alpha=0.3), ax.legend(fontsize=8)
+    ax.set_xlabel(_label(names, units, "state", 0))
+    ax.set_ylabel(_label(names, units, "state", 1))
+    ax.set_title("paths of the compared controllers (one panel each below)")
+    for k, (name, res) in enumerate(results.items()):
+        col, ls = _STYLES[k % len(_STYLES)]
+        a = fig.add_subplot(grid[1 + k // 2, k % 2])
+        a.plot(first.x_d[:, 0], first.x_d[:, 1], "k-", lw=2.2, alpha=0.35, label="reference")
+        a.plot(res.log.x[:, 0], res.log.x[:, 1], color=col, ls=ls, lw=1.2, label=name)
+        a.plot(res.log.x[res.log.trigger, 0], res.log.x[res.log.trigger, 1], "o", ms=2.5,
+               color=col, label="OCP solves")
+        a.set_title(name, fontsize=9), a.grid(alpha=0.3), a.legend(fontsize=7)
+        a.set_xlabel(_label(names, units, "state", 0), fontsize=8)
+        a.set_ylabel(_label(names, units, "state", 1), fontsize=8)
+    fig.tight_layout()
     path = out / "paths.png"
     _save(fig, path)
     return path
@@ -273,7 +317,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         write_figures(res.log, res.summary, problem, out)
     s = res.summary
     print(f"{args.controller}: {s['ocp_solves']} OCP solves ({s['solves_before_Xr']} before "
-          f"X_r), {s['samples']} samples, position RMSE {s['tracking']['position_rmse']:.4g} m, "
+          f"X_r), {s['samples']} samples, {_rmse_text(s['tracking'])}, "
           f"{s['failures']} failures, {s['soft_solves']} soft solves -> {out}")
     return EXIT_OK
 
@@ -305,7 +349,7 @@ def _run_compare(args: argparse.Namespace) -> int:
             atomic_write_json(out / name / "summary.json", res.summary)
     for name, c in data["controllers"].items():
         print(f"{name:<12} solves {c['ocp_solves']:>4}  before X_r {c['solves_before_Xr']:>4}  "
-              f"samples {c['samples']:>5}  RMSE {c['tracking']['position_rmse']:.4g} m")
+              f"samples {c['samples']:>5}  {_rmse_text(c['tracking'])}")
     print(f"-> {out}")
     return EXIT_OK
 

@@ -25,8 +25,12 @@ disturbance realisation for a given seed. The log format is documented in
 * ``dual_mode_switch``: switch time or ``null`` (controllers without dual mode: ``null``);
 * ``tracking``: ``position_rmse`` = ``sqrt(mean_j e_p(t_j)^2)`` and ``position_iae`` =
   ``int_0^duration e_p dt`` (trapezoid on the plant grid), ``e_p = sqrt(x_e^2 + y_e^2)``
-  the Euclidean position error (m); ``max_position_error``, ``final_position_error``,
-  ``final_V``;
+  the Euclidean norm of the errors of the first two states (for the built-in path models
+  the planar position, in m); ``max_position_error``, ``final_position_error``, ``final_V``;
+  generic keys beside them, in the model's own names and units: ``position_states`` (the two
+  states of ``e_p``), ``position_unit`` (their common unit, ``"mixed"`` if they differ) and
+  ``per_state``: one entry per state with ``name``, ``unit``, ``rmse``, ``iae``, ``max_abs``,
+  ``final`` of its error ``x_e,i``;
 * ``peak_input``: ``max_j max_i |tau_i|``; ``peak_input_per_channel``;
 * ``solve_time``: ``median``, ``max``, ``total`` wall seconds over solve instants;
 * ``failures``: solve instants without a usable solution; ``soft_solves``: instants where the
@@ -159,7 +163,8 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     ts = np.arange(n + 1) * h
     meta = {"controller": controller, "scenario": sc.name,
             "names": {"state": list(model.state_names), "input": list(model.input_names),
-                      "disturbance": list(model.disturbance_names)}}
+                      "disturbance": list(model.disturbance_names)},
+            "units": {"state": list(model.state_units), "input": list(model.input_units)}}
     log = SimLog.empty(n, nx, nu, nw, meta)
     log.t[:] = ts
     log.x_d[:] = np.asarray(problem.reference.state(ts)).reshape(nx, n + 1).T
@@ -266,6 +271,7 @@ def summarize(log: SimLog, problem: Problem, design: Design, controller: str,
             "max_position_error": float(ep.max()),
             "final_position_error": float(ep[-1]),
             "final_V": float(log.V[-1]),
+            **_generic_tracking(problem, log),
         },
         "peak_input": float(np.abs(u_used).max()),
         "peak_input_per_channel": [float(v) for v in np.abs(u_used).max(axis=0)],
@@ -296,3 +302,18 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+def _generic_tracking(problem: Problem, log: SimLog) -> dict[str, Any]:
+    """Tracking metrics in the model's own state names and units (beside the position keys)."""
+    m = problem.model
+    names, units = list(m.state_names), list(m.state_units)
+    two = names[:2]
+    unit = (units[0] if len(units) > 1 and units[0] == units[1] else "mixed") if units else "-"
+    per = []
+    for i, (nm, un) in enumerate(zip(names, units, strict=True)):
+        e = log.x_e[:, i]
+        per.append({"name": nm, "unit": un, "rmse": float(np.sqrt(np.mean(e ** 2))),
+                    "iae": float(np.trapezoid(np.abs(e), log.t)),
+                    "max_abs": float(np.abs(e).max()), "final": float(e[-1])})
+    return {"position_states": two, "position_unit": unit, "per_state": per}

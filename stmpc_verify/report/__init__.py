@@ -2,13 +2,19 @@
 
 :func:`render_report` writes ``index.md`` (with the figures as PNG files beside it) and
 ``index.html`` (the same PNGs embedded as base64) from the certificate alone; the templates are
-``report/templates/index.md.j2`` and ``index.html.j2`` (jinja2).
+``report/templates/index.md.j2`` and ``index.html.j2`` (jinja2); both carry the same content.
+
+The first screen holds the verdict, the degenerate-design warnings and, for every failing or
+inconclusive required check and every eta_max blocker, one line with value and threshold in
+units, the meaning and the parameters that move it (:mod:`stmpc_verify.report.hints`).
+Numbers: ``∞`` for infinity, ``not computed`` for a missing value, ``n/a`` where a quantity
+does not apply. Checks that hold by construction are shown so and not counted as passed.
 """
 
 from __future__ import annotations
 
 import base64
-import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +23,15 @@ import jinja2
 from ..certificate import Certificate, Check, required_checks
 from ..io import atomic_write_bytes, atomic_write_text
 from .figures import all_figures
+from .hints import (
+    by_construction,
+    design_warnings,
+    grid_floor_note,
+    hint_for,
+    lqr_convention,
+    why_lines,
+)
+from .hints import num as fmt
 
 __all__ = ["render_report", "check_rows", "fmt"]
 
@@ -39,35 +54,39 @@ CONDITIONS = [
 _MARK = {"holds": "holds", "fails": "FAILS", "inconclusive": "inconclusive"}
 
 
-def fmt(v: Any, digits: int = 4) -> str:
-    """Compact number formatting for tables (``-`` for missing)."""
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return str(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        if v == 0:
-            return "0"
-        if 1e-3 <= abs(v) < 1e5:
-            return f"{v:.{digits}g}"
-        return f"{v:.{digits - 1}e}"
-    return str(v)
+def _named(text: str | None, cert: Certificate) -> str | None:
+    """Replace state indices (``coordinate 4``) by the state's name and unit."""
+    if not text:
+        return text
+    names = cert.quantities.get("state_names") or []
+    units = cert.quantities.get("state_units") or [""] * len(names)
+
+    def sub(m: re.Match[str]) -> str:
+        i = int(m.group(1))
+        if 0 <= i < len(names):
+            return f"state {names[i]} ({units[i] or '-'})"
+        return m.group(0)
+
+    return re.sub(r"coordinate (\d+)", sub, text)
 
 
-def _cell(c: Check, required: dict[str, Any]) -> dict[str, Any]:
+def _cell(c: Check, required: dict[str, Any], cert: Certificate) -> dict[str, Any]:
     req = required.get(c.id)
-    return {"id": c.id, "form": c.form, "verdict": c.verdict, "mark": _MARK[c.verdict],
-            "text": f"{fmt(c.value)} {c.sense} {fmt(c.threshold)} (margin {fmt(c.margin, 3)})",
+    h = hint_for(c.id)
+    unit = h.unit if h is not None else "n/a"
+    u = "" if unit.startswith("-") or unit in ("n/a", "input units") else f" {unit}"
+    construction = by_construction(c)
+    margin = "n/a" if c.value is None or c.threshold is None else fmt(c.margin, 3)
+    return {"id": c.id, "form": c.form, "verdict": c.verdict,
+            "mark": "holds by construction" if construction else _MARK[c.verdict],
+            "by_construction": construction,
+            "text": f"{fmt(c.value)}{u} {c.sense} {fmt(c.threshold)}{u} (margin {margin})",
+            "unit": unit, "meaning": h.meaning if h else "n/a",
+            "moves": h.moves if h else "n/a",
             "evidence": c.evidence.value, "required": None if req is None else req.value,
-            "title": c.title, "formula": c.formula, "margin": fmt(c.margin),
-            "method": c.method, "note": c.note, "equation": c.equation,
-            "samples": c.samples, "seed": c.seed}
+            "title": c.title, "formula": c.formula, "margin": margin,
+            "method": c.method, "note": _named(c.note, cert), "equation": c.equation,
+            "samples": c.samples, "seed": c.seed, "floor": grid_floor_note(c, cert)}
 
 
 def check_rows(cert: Certificate) -> list[dict[str, Any]]:
@@ -84,14 +103,15 @@ def check_rows(cert: Certificate) -> list[dict[str, Any]]:
             continue
         seen.add(cond)
         rows.append({"condition": cond, "name": name,
-                     "paper": [_cell(c, required) for c in cs if c.form == "paper"],
-                     "consistent": [_cell(c, required) for c in cs if c.form != "paper"]})
+                     "paper": [_cell(c, required, cert) for c in cs if c.form == "paper"],
+                     "consistent": [_cell(c, required, cert) for c in cs if c.form != "paper"]})
     return rows
 
 
 def _env() -> jinja2.Environment:
     env = jinja2.Environment(loader=jinja2.PackageLoader("stmpc_verify.report", "templates"),
-                             autoescape=jinja2.select_autoescape(["html", "j2.html"]),
+                             autoescape=jinja2.select_autoescape(["html", "html.j2"],
+                                                                default_for_string=False),
                              trim_blocks=True, lstrip_blocks=True,
                              undefined=jinja2.StrictUndefined)
     env.filters["fmt"] = fmt
@@ -127,15 +147,45 @@ def _context(cert: Certificate) -> dict[str, Any]:
         lip_rows.append({"name": lab, **{m: fmt(d.get(m)) for m in (
             "sampled_set", "evt_set", "sound_set", "sampled_reference", "evt_reference",
             "sound_reference")}})
-    dms = [{"reading": k, "value": fmt(v.get("value")), "capped": fmt(v.get("capped"))}
+    inf_dm = q.get("eta") == 0  # delta_min is stored as null when infinite (eta = 0)
+
+    def dm_text(v: Any) -> str:
+        return "∞ (eta = 0)" if v is None and inf_dm else fmt(v)
+
+    dms = [{"reading": k, "value": dm_text(v.get("value")), "capped": dm_text(v.get("capped"))}
            for k, v in q.get("delta_min", {}).items()]
+    if q.get("eta_max") is not None:
+        eta_max_text = fmt(q["eta_max"])
+    elif q.get("eta_max_blockers"):
+        eta_max_text = "none: blocked by the checks listed under 'What blocks eta_max'"
+    else:
+        eta_max_text = "none: no finite eta_max (not computed)"
     scenario = cert.scenario
+    bound = q.get("design", {}).get("bound", "gronwall")
+    req_ids = set(required_checks(bound))
+    by_id = {c.id: c for c in cert.checks}
+    failing = [c for c in cert.checks if c.id in req_ids and c.verdict != "holds"]
+    blockers = [by_id[i] for i in q.get("eta_max_blockers") or [] if i in by_id]
+    names = q.get("state_names") or []
+    units = q.get("state_units") or ["not given"] * len(names)
+    inames = q.get("input_names") or []
+    iunits = q.get("input_units") or ["not given"] * len(inames)
+    constructed = [c.id for c in cert.checks if by_construction(c)]
     return {"cert": cert, "q": q, "rows": check_rows(cert), "basis": evidence_basis(cert),
+            "why": why_lines(cert, failing),
+            "blockers": why_lines(cert, blockers) + [
+                b for b in q.get("eta_max_blockers") or [] if b not in by_id],
+            "warnings": design_warnings(cert), "lqr_note": lqr_convention(cert),
+            "states": list(zip(names, units, strict=False)),
+            "inputs": list(zip(inames, iunits, strict=False)),
+            "constructed": constructed, "eta_max_text": eta_max_text,
             "lip_rows": lip_rows,
             "lip_used": lip.get("used", {}), "lip_paper": lip.get("paper"), "dms": dms,
             "scenario": scenario, "assumptions": scenario.get("assumptions", {}),
             "timings": cert.timings, "fmt": fmt,
-            "n_holds": sum(c.verdict == "holds" for c in cert.checks),
+            "n_holds": sum(c.verdict == "holds" and not by_construction(c)
+                           for c in cert.checks),
+            "n_construction": len(constructed),
             "n_fails": sum(c.verdict == "fails" for c in cert.checks),
             "n_open": sum(c.verdict == "inconclusive" for c in cert.checks)}
 

@@ -74,9 +74,15 @@ def fig_rmap(cert: Certificate) -> bytes | None:
                 linestyle="none", label="this design")
         handles.append(Line2D([], [], marker="*", ms=10, color="k", linestyle="none",
                               label=f"design (r = {q['r']:.3g}, eta = {q['eta']:.3g})"))
-    ax.set_xlabel(f"r - d  (terminal radius r, d fixed = {d:.4g})")
-    ax.set_ylabel("log10 eta")
-    ax.set_title("Checks over (r, eta)")
+    admissible = bool((n_fail == 0).any())
+    if not admissible:
+        ax.text(0.5, 0.5, "empty: no (r, eta) in this range\nmakes every check hold",
+                transform=ax.transAxes, ha="center", va="center", fontsize=11,
+                bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.5"})
+    ax.set_xlabel(f"r - d  (P-norm of the error; terminal radius r, d fixed = {d:.4g})")
+    ax.set_ylabel("log10 eta  (eta: bound on ||G w||_2, units of dx/dt)")
+    ax.set_title("Checks over (r, eta): green = admissible region" if admissible
+                 else "Checks over (r, eta): admissible region is empty")
     ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14),
               ncol=2, framealpha=0.9)
     return _png(fig)
@@ -113,7 +119,7 @@ def fig_delta_min(cert: Certificate) -> bytes | None:
     if q.get("eta_max_closed_form"):
         ax.axvline(q["eta_max_closed_form"], color="tab:green", lw=1.2,
                    label=f"eta_max (closed forms) = {q['eta_max_closed_form']:.3g}")
-    ax.set_xlabel("eta (bound on ||n||_2)")
+    ax.set_xlabel("eta (bound on ||G w||_2, units of dx/dt)")
     ax.set_ylabel("delta_min (s), uncapped")
     ax.set_title("Lemma 2: minimum inter-trigger time")
     ax.legend(fontsize=7, loc="best")
@@ -166,7 +172,8 @@ def fig_ellipsoid(cert: Certificate, names: list[str] | None = None) -> bytes | 
     r = float(q["r"])
     S = np.linalg.inv(P)
     names = names or q.get("state_names") or [f"e{i}" for i in range(n)]
-    names = [f"e_{nm}" for nm in names]
+    units = q.get("state_units") or [""] * n
+    names = [f"e_{nm} ({u})" if u else f"e_{nm}" for nm, u in zip(names, units, strict=False)]
     pairs = [p for p in _PAIRS if max(p) < n] or [(0, 1)]
     reg = q.get("region") or {}
     pts = np.asarray(reg.get("plot_points", []), float)
@@ -222,8 +229,8 @@ def fig_eig_P(cert: Certificate) -> bytes | None:
         if not np.allclose(pe, ev):
             ax.bar(x + 0.2, pe, width=0.4, label="paper's P")
     ax.set_yscale("log")
-    ax.set_xlabel("index (ascending)")
-    ax.set_ylabel("eigenvalue")
+    ax.set_xlabel("eigenvalue index (ascending)")
+    ax.set_ylabel("eigenvalue of P (V = x_e^T P x_e, mixed units)")
     ax.set_title("Eigenvalues of P")
     ax.legend(fontsize=8)
     ax.grid(True, axis="y", which="both", alpha=0.3)
