@@ -264,6 +264,8 @@ def write_compare_figure(results: dict[str, Any], out: Path) -> Path:
     grid = fig.add_gridspec(1 + (n + 1) // 2, 2, height_ratios=[1.6] + [1] * ((n + 1) // 2))
     ax = fig.add_subplot(grid[0, :])
     ax.plot(first.x_d[:, 0], first.x_d[:, 1], "k-", lw=2.2, alpha=0.35, label="reference")
+    ax.plot(first.x_d[:1, 0], first.x_d[:1, 1], "k*", ms=11,
+            label="reference at t = 0 (the equilibrium for a constant reference)")
     for k, (name, res) in enumerate(results.items()):
         col, ls = _STYLES[k % len(_STYLES)]
         ax.plot(res.log.x[:, 0], res.log.x[:, 1], color=col, ls=ls, lw=1.3, label=name)

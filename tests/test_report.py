@@ -89,7 +89,9 @@ def test_paper_form_beside_consistent_form():
 
 
 def test_fmt():
-    assert fmt(None) == "-" and fmt(math.inf) == "inf" and fmt(0.0) == "0"
+    # issue 11: never "-" (it meant infinite, missing and not applicable at once)
+    assert fmt(None) == "not computed" and fmt(math.inf) == "∞" and fmt(0.0) == "0"
+    assert fmt(-math.inf) == "-∞"
     assert fmt(0.44628) == "0.4463" and fmt(1.5e-8) == "1.500e-08"
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import jinja2
+import markupsafe
 
 from ..certificate import Certificate, Check, required_checks
 from ..io import atomic_write_bytes, atomic_write_text
@@ -108,6 +109,12 @@ def check_rows(cert: Certificate) -> list[dict[str, Any]]:
     return rows
 
 
+def _code_html(text: str) -> markupsafe.Markup:
+    """HTML of a Markdown-ish line: escaped, with `x` as <code>x</code>."""
+    esc = str(markupsafe.escape(text))
+    return markupsafe.Markup(re.sub(r"`([^`]+)`", r"<code>\1</code>", esc))
+
+
 def _env() -> jinja2.Environment:
     env = jinja2.Environment(loader=jinja2.PackageLoader("stmpc_verify.report", "templates"),
                              autoescape=jinja2.select_autoescape(["html", "html.j2"],
@@ -115,6 +122,7 @@ def _env() -> jinja2.Environment:
                              trim_blocks=True, lstrip_blocks=True,
                              undefined=jinja2.StrictUndefined)
     env.filters["fmt"] = fmt
+    env.filters["code"] = _code_html
     return env
 
 

@@ -1,0 +1,89 @@
+"""Rendered reports (issue 11): the HTML is valid for a strict HTML5 parser (html5lib) and
+carries everything the Markdown carries; no "-" for missing values; by-construction checks
+are not counted as passed."""
+
+from __future__ import annotations
+
+import html
+import re
+from pathlib import Path
+
+import html5lib
+import pytest
+
+from stmpc_verify.certificate import load_certificate
+from stmpc_verify.report import render_report
+from stmpc_verify.report.hints import by_construction
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def strict_parse(text: str) -> None:
+    """Raise ``html5lib.html5parser.ParseError`` on the first HTML5 parse error."""
+    html5lib.HTMLParser(strict=True).parse(text)
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    cert = load_certificate(ROOT / "certificates" / "paper-case1.json")
+    out = render_report(cert, tmp_path_factory.mktemp("rep") / cert.name)
+    return cert, (out / "index.md").read_text(), (out / "index.html").read_text()
+
+
+def test_html_is_valid_html5(rendered: tuple) -> None:
+    strict_parse(rendered[2])
+
+
+def test_the_strict_parser_rejects_broken_html() -> None:
+    """Broken variant: unescaped '<' (the old template's autoescape bug) is an error."""
+    with pytest.raises(html5lib.html5parser.ParseError):
+        strict_parse("<!DOCTYPE html><html><head><title>t</title></head>"
+                     "<body><p>V_dot + E < = 0 <3</p></body></html>")
+
+
+def _norm(text: str) -> str:
+    return re.sub(r"\s+", " ", text).strip()
+
+
+def _text(page: str) -> str:
+    """The visible text of an HTML page (tags removed, entities unescaped)."""
+    return _norm(html.unescape(re.sub(r"<[^>]+>", "", page)))
+
+
+def test_html_carries_every_markdown_section_and_line(rendered: tuple) -> None:
+    cert, md, page = rendered
+    body = _text(page)
+    for heading in re.findall(r"^#+ (.+)$", md, flags=re.M):
+        assert _norm(heading.replace("`", "")) in body, heading
+    for line in re.findall(r"^- (.+)$", md, flags=re.M):
+        plain = re.sub(r"\*\*|`", "", line)
+        plain = re.sub(r"^WARNING: ", "WARNING: ", plain)
+        assert _norm(plain) in body, plain[:80]
+    assert "Every check in detail" in body
+    for c in cert.checks:
+        assert f'id="check-{c.id}"' in page
+
+
+def test_no_dash_for_missing_values(rendered: tuple) -> None:
+    _cert, md, _page = rendered
+    cells = [c.strip() for row in re.findall(r"^\|(.+)\|$", md, flags=re.M)
+             for c in row.split("|")]
+    assert "-" not in cells and "inf" not in cells
+
+
+def test_by_construction_not_counted_as_passed(rendered: tuple) -> None:
+    cert, md, _page = rendered
+    n_cons = sum(by_construction(c) for c in cert.checks)
+    assert n_cons >= 1
+    n_holds = sum(c.verdict == "holds" for c in cert.checks) - n_cons
+    n_fails = sum(c.verdict == "fails" for c in cert.checks)
+    n_open = sum(c.verdict == "inconclusive" for c in cert.checks)
+    assert f"| {n_holds} / {n_fails} / {n_open} (+ {n_cons}:" in md
+    assert "holds by construction" in md
+
+
+def test_why_not_and_blockers_on_the_first_screen(rendered: tuple) -> None:
+    _cert, md, _page = rendered
+    first = md[:md.index("What the verdict rests on")]
+    assert "## Why not certified" in first and "## What blocks eta_max" in first
+    assert "`trigger.grid` fails: 1.240e-06 s < 0.01 s" in first
