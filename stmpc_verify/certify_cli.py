@@ -51,10 +51,20 @@ def _run_certify(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else WORK_DIR
     path, pages = write_outputs(cert, out, out)
     print(f"{cert.name}: {cert.verdict}")
-    for r in cert.verdict_reasons:
-        print(f"  - {r}")
+    for line in _why(cert):
+        print(f"  - {line}")
     print(f"certificate: {path}\nreport:      {pages / 'index.html'}")
     return EXIT_OK if cert.verdict == "certified" else EXIT_NOT_CERTIFIED
+
+
+def _why(cert) -> list[str]:  # noqa: ANN001 - a Certificate
+    """The failing/inconclusive required checks, one short line each (units, directions)."""
+    from .certificate import required_checks
+    from .report.hints import why_lines
+
+    req = set(required_checks(cert.quantities.get("design", {}).get("bound", "gronwall")))
+    return why_lines(cert, [c for c in cert.checks if c.id in req and c.verdict != "holds"],
+                     short=True)
 
 
 def _cfg_report(p: argparse.ArgumentParser) -> None:

@@ -181,9 +181,10 @@ def grid_floor_note(c: Check, cert: Certificate) -> str | None:
             f"{num(T)} s)) = {num(fl)} s (the trigger's instants are on the {num(ds)} s grid)")
 
 
-def why_lines(cert: Certificate, checks: list[Check]) -> list[str]:
+def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> list[str]:
     """One line per failing or inconclusive check: value and threshold with units, the
-    meaning, and which parameter moves it in which direction."""
+    meaning, and which parameter moves it in which direction (``short``: without the
+    meaning and the grid-floor note, for the terminal)."""
     out = []
     for c in checks:
         h = hint_for(c.id)
@@ -200,9 +201,11 @@ def why_lines(cert: Certificate, checks: list[Check]) -> list[str]:
             line = f"`{c.id}` fails: {num(c.value)}{unit} {neg} {num(c.threshold)}{unit}"
             if h and h.unit.startswith("-"):
                 line += f" ({h.unit[3:-1] if h.unit.startswith('- (') else 'dimensionless'})"
-        if h:
+        if h and short:
+            line += f"; moves it: {h.moves}"
+        elif h:
             line += f" -- {h.meaning}. Moves it: {h.moves}."
-        floor = grid_floor_note(c, cert)
+        floor = None if short else grid_floor_note(c, cert)
         if floor:
             line += f" Evaluated at {floor}."
         out.append(line)
