@@ -30,6 +30,8 @@ from .hints import (
     grid_floor_note,
     hint_for,
     lqr_convention,
+    name_states,
+    unit_of,
     why_lines,
 )
 from .hints import num as fmt
@@ -55,26 +57,10 @@ CONDITIONS = [
 _MARK = {"holds": "holds", "fails": "FAILS", "inconclusive": "inconclusive"}
 
 
-def _named(text: str | None, cert: Certificate) -> str | None:
-    """Replace state indices (``coordinate 4``) by the state's name and unit."""
-    if not text:
-        return text
-    names = cert.quantities.get("state_names") or []
-    units = cert.quantities.get("state_units") or [""] * len(names)
-
-    def sub(m: re.Match[str]) -> str:
-        i = int(m.group(1))
-        if 0 <= i < len(names):
-            return f"state {names[i]} ({units[i] or '-'})"
-        return m.group(0)
-
-    return re.sub(r"coordinate (\d+)", sub, text)
-
-
 def _cell(c: Check, required: dict[str, Any], cert: Certificate) -> dict[str, Any]:
     req = required.get(c.id)
     h = hint_for(c.id)
-    unit = h.unit if h is not None else "n/a"
+    unit = unit_of(c, cert)
     u = "" if unit.startswith("-") or unit in ("n/a", "input units") else f" {unit}"
     construction = by_construction(c)
     margin = "n/a" if c.value is None or c.threshold is None else fmt(c.margin, 3)
@@ -86,7 +72,7 @@ def _cell(c: Check, required: dict[str, Any], cert: Certificate) -> dict[str, An
             "moves": h.moves if h else "n/a",
             "evidence": c.evidence.value, "required": None if req is None else req.value,
             "title": c.title, "formula": c.formula, "margin": margin,
-            "method": c.method, "note": _named(c.note, cert), "equation": c.equation,
+            "method": c.method, "note": name_states(c.note, cert), "equation": c.equation,
             "samples": c.samples, "seed": c.seed, "floor": grid_floor_note(c, cert)}
 
 
@@ -198,10 +184,31 @@ def _context(cert: Certificate) -> dict[str, Any]:
             "n_open": sum(c.verdict == "inconclusive" for c in cert.checks)}
 
 
+def with_labels(cert: Certificate) -> Certificate:
+    """The certificate with state/input names and units in ``quantities`` (certificates
+    written before they were recorded: taken from a built-in model; a user model is not
+    imported for labels, its names stay as recorded)."""
+    q = cert.quantities
+    if q.get("state_units") and q.get("input_names"):
+        return cert
+    from ..models import BUILTIN_MODELS
+
+    mspec = cert.scenario.get("model", {})
+    factory = BUILTIN_MODELS.get(mspec.get("factory", ""))
+    if factory is None:
+        return cert
+    m = factory(**mspec.get("params", {}))
+    labels = {"state_names": list(m.state_names), "state_units": list(m.state_units),
+              "input_names": list(m.input_names), "input_units": list(m.input_units)}
+    return cert.model_copy(update={"quantities": {**labels, **{
+        k: v for k, v in q.items() if k not in labels or v}}})
+
+
 def render_report(cert: Certificate, out_dir: str | Path) -> Path:
     """Write ``out_dir/index.md``, ``out_dir/index.html`` and the figure PNGs atomically.
 
     Returns the directory."""
+    cert = with_labels(cert)
     out = Path(out_dir)
     names = None
     figs = all_figures(cert, names)

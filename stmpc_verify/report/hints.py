@@ -25,13 +25,14 @@ The model-dependent checks (Lipschitz set, Assumption 2, H4, H5) move with the r
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
 from ..certificate import Certificate, Check
 
 __all__ = ["Hint", "HINTS", "hint_for", "why_lines", "by_construction", "design_warnings",
-           "grid_floor_note", "lqr_convention", "num"]
+           "grid_floor_note", "lqr_convention", "num", "unit_of", "worst_input", "name_states"]
 
 #: The moves of delta_min (Lemma 2), shared by the checks that need a longer inter-trigger time.
 _DELTA = "smaller L (smaller Lipschitz box), larger r - d, shorter T, smaller eta"
@@ -145,6 +146,48 @@ def num(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
+def name_states(text: str | None, cert: Certificate) -> str | None:
+    """Replace state indices (``coordinate 4``) by the state's name and unit."""
+    if not text:
+        return text
+    names = cert.quantities.get("state_names") or []
+    units = cert.quantities.get("state_units") or [""] * len(names)
+
+    def sub(m: re.Match[str]) -> str:
+        i = int(m.group(1))
+        if 0 <= i < len(names):
+            return f"state {names[i]} ({units[i] or '-'})"
+        return m.group(0)
+
+    return re.sub(r"coordinate (\d+)", sub, text)
+
+
+def worst_input(c: Check, cert: Certificate) -> str | None:
+    """For H4: "input <name> (<unit>) at t = ... s", the input and time of the largest excess."""
+    i = c.data.get("input") if c.data else None
+    names = cert.quantities.get("input_names") or []
+    if i is None:
+        return None
+    units = cert.quantities.get("input_units") or []
+    name = names[i] if i < len(names) else f"#{i}"
+    unit = f" ({units[i]})" if i < len(units) else ""
+    t = c.data.get("t")
+    return f"input {name}{unit}" + ("" if t is None else f" at t = {num(float(t))} s")
+
+
+def unit_of(c: Check, cert: Certificate) -> str:
+    """The unit of a check's value and threshold (``"-"`` prefixed: dimensionless kinds)."""
+    h = hint_for(c.id)
+    if h is None:
+        return "n/a"
+    if h.unit == "input units":
+        i = c.data.get("input") if c.data else None
+        units = cert.quantities.get("input_units") or []
+        if i is not None and i < len(units):
+            return units[i]
+    return h.unit
+
+
 _NEG = {">=": "<", ">": "<=", "<=": ">", "<": ">=", "=": "!="}
 
 
@@ -188,8 +231,8 @@ def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> li
     out = []
     for c in checks:
         h = hint_for(c.id)
-        unit = f" {h.unit}" if h and not h.unit.startswith("-") and h.unit != "input units" \
-            else ""
+        u = unit_of(c, cert)
+        unit = "" if u.startswith("-") or u in ("n/a", "input units") else f" {u}"
         if c.verdict == "inconclusive" or c.value is None or c.threshold is None:
             head = f"`{c.id}` inconclusive"
             if c.value is not None or c.threshold is not None:
@@ -201,6 +244,10 @@ def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> li
             line = f"`{c.id}` fails: {num(c.value)}{unit} {neg} {num(c.threshold)}{unit}"
             if h and h.unit.startswith("-"):
                 line += f" ({h.unit[3:-1] if h.unit.startswith('- (') else 'dimensionless'})"
+            if c.id == "lipschitz.set" and c.note:
+                line += f" ({name_states(c.note, cert)})"
+            if c.condition == "H4" and worst_input(c, cert):
+                line += f" (worst: {worst_input(c, cert)})"
         if h and short:
             line += f"; moves it: {h.moves}"
         elif h:

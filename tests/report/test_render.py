@@ -87,3 +87,11 @@ def test_why_not_and_blockers_on_the_first_screen(rendered: tuple) -> None:
     first = md[:md.index("What the verdict rests on")]
     assert "## Why not certified" in first and "## What blocks eta_max" in first
     assert "`trigger.grid` fails: 1.240e-06 s < 0.01 s" in first
+
+
+def test_states_and_inputs_named_with_units_never_indexed(rendered: tuple) -> None:
+    _cert, md, page = rendered
+    assert "worst coordinate" not in md and "worst coordinate" not in page
+    assert "worst state v (m/s)" in md
+    assert "`H4.toolkit` fails: 1228 N > 0 N (worst: input F_v (N) at t = 5.61 s)" in md
+    assert "States: `x` (m), `y` (m), `psi` (rad)" in md
