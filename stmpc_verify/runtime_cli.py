@@ -51,6 +51,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                    help="take the design from this certificate JSON")
     p.add_argument("--set", dest="updates", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field, e.g. --set lipschitz.use=paper (repeatable)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (default: one line per controller run)")
 
 
 def _parse_updates(items: list[str]) -> dict[str, Any]:
@@ -112,12 +114,16 @@ def _check_floats(args: argparse.Namespace) -> None:
 
 
 class _Progress:
-    """A rich progress bar on a terminal, nothing otherwise."""
+    """Closed-loop progress on stderr: a rich bar on a terminal; otherwise one plain line per
+    finished controller run with its wall time; nothing with ``--quiet``."""
 
-    def __init__(self) -> None:
+    def __init__(self, quiet: bool = False, prefix: str = "simulate") -> None:
         self.bar = None
+        self.quiet = quiet
+        self.prefix = prefix
         self.tasks: dict[str, Any] = {}
-        if sys.stderr.isatty():
+        self.started: dict[str, float] = {}
+        if sys.stderr.isatty() and not quiet:
             from rich.progress import Progress
 
             self.bar = Progress(transient=True)
@@ -132,7 +138,18 @@ class _Progress:
             self.bar.__exit__(*exc)  # type: ignore[arg-type]
 
     def update(self, name: str, j: int, n: int) -> None:
-        if self.bar is None or (j % 20 and j != n):
+        import time
+
+        if self.quiet:
+            return
+        if self.bar is None:
+            now = time.perf_counter()
+            self.started.setdefault(name, now)
+            if j == n:
+                print(f"[{self.prefix}] {name:<13} {now - self.started[name]:7.1f} s  "
+                      f"{n} plant steps", file=sys.stderr, flush=True)
+            return
+        if j % 20 and j != n:
             return
         if name not in self.tasks:
             self.tasks[name] = self.bar.add_task(f"simulating {name}", total=n)
@@ -309,7 +326,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     problem = load_run_problem(args)
     design = load_design(problem, args.certificate)
     out = Path(args.out or WORK_DIR / f"sim-{problem.scenario.name}-{args.controller}")
-    with _Progress() as prog:
+    with _Progress(args.quiet, "simulate") as prog:
         res = simulate(problem, design, args.controller, duration=args.duration, eta=args.eta,
                        seed=args.seed, backend=args.backend,
                        progress=lambda j, n: prog.update(args.controller, j, n))
@@ -339,7 +356,7 @@ def _run_compare(args: argparse.Namespace) -> int:
     problem = load_run_problem(args)
     design = load_design(problem, args.certificate)
     out = Path(args.out or WORK_DIR / f"compare-{problem.scenario.name}")
-    with _Progress() as prog:
+    with _Progress(args.quiet, "compare") as prog:
         data, results = run_compare(problem, design, duration=args.duration, eta=args.eta,
                                     seed=args.seed, backend=args.backend, progress=prog.update)
     atomic_write_json(out / "compare.json", data)

@@ -53,3 +53,20 @@ def test_regulation_certify_default_folder_progress_and_units(tmp_path: Path) ->
     quiet = run("certify", str(proj / "vdp-regulation.toml"), "--quiet", "--out",
                 str(tmp_path / "q"), cwd=work)
     assert quiet.returncode == res.returncode and quiet.stderr == ""
+
+
+def test_regulation_simulate_metrics_in_the_models_units(tmp_path: Path) -> None:
+    proj = tmp_path / "proj"
+    shutil.copytree(SRC, proj)
+    res = run("simulate", str(proj / "vdp-regulation.toml"), "--no-figures", "--out",
+              str(tmp_path / "sim"), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert re.fullmatch(r"\[simulate\] stmpc\s+\d+\.\d s  500 plant steps\n", res.stderr)
+    assert " m," not in res.stdout and "RMSE of ||(e_x1, e_x2)||" in res.stdout
+    tr = json.loads((tmp_path / "sim" / "summary.json").read_text())["tracking"]
+    assert tr["position_states"] == ["x1", "x2"] and tr["position_unit"] == "-"
+    per = {p["name"]: p for p in tr["per_state"]}
+    assert set(per) == {"x1", "x2"} and per["x1"]["unit"] == "-"
+    # the stable key is the norm of the two per-state errors (same samples, same grid)
+    assert abs(tr["position_rmse"] ** 2 - per["x1"]["rmse"] ** 2 - per["x2"]["rmse"] ** 2) \
+        < 1e-9 * max(1.0, tr["position_rmse"] ** 2)
