@@ -1,6 +1,6 @@
 """The certify pipeline: scenario in, :class:`~stmpc_verify.certificate.Certificate` out.
 
-Stages (each timed; a rich progress line on a terminal):
+Stages (each timed by :class:`stmpc_verify.progress.Stages`, reported to a ``progress`` callback):
 
 1. ``problem``   -- build the scenario's problem;
 2. ``terminal``  -- terminal ingredients ``P``, ``K``

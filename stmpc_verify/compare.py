@@ -84,9 +84,10 @@ def run_compare(problem: Problem, design: Design, *, controllers: tuple[str, ...
     return data, results
 
 
-def _f(v: Any, fmt: str = ".4g") -> str:
+def _f(v: Any, fmt: str = ".4g", none: str = "n/a") -> str:
+    """A table value; ``none`` says what a missing one means (``n/a``, ``never``, ``∞``)."""
     if v is None:
-        return "—"
+        return none
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, float):
@@ -117,7 +118,7 @@ def compare_markdown(data: dict[str, Any]) -> str:
         f"Design: {ds['label'] or 'design'} (frame `{ds['frame']}`), r = {ds['r']:.4g}, "
         f"d = {ds['d']:.4g}, L = {ds['L']:.4g} ({ds['L_source']}), w_bar = {ds['wbar']:.4g}, "
         f"bound `{ds['bound']}`, theta = {ds['theta']:.4g}, delta_min = "
-        f"{_f(ds['delta_min'])} s (capped: {ds['delta_min_capped']:.4g} s; — = infinite).",
+        f"{_f(ds['delta_min'], none='∞')} s (capped: {ds['delta_min_capped']:.4g} s).",
         "",
         "| controller | OCP solves | solves before X_r | samples | samples before X_r | "
         "t enter X_r (s) | "
@@ -133,7 +134,7 @@ def compare_markdown(data: dict[str, Any]) -> str:
         lines.append(
             f"| `{n}` | {c['ocp_solves']} | {c['solves_before_Xr']} | {c['samples']} | "
             f"{c['samples_before_Xr']} | "
-            f"{_f(c['t_enter_Xr'])} | {_f(c['tracking']['position_rmse'])} | "
+            f"{_f(c['t_enter_Xr'], none='never')} | {_f(c['tracking']['position_rmse'])} | "
             f"{_f(c['tracking']['position_iae'])} | {_f(c['peak_input'], '.1f')} | "
             f"{_f(med, '.1f')} | {_f(mx, '.1f')} | {c['failures']} | {c['soft_solves']} |")
     lines += [

@@ -114,6 +114,11 @@ def fig_delta_min(cert: Certificate) -> bytes | None:
     if q.get("c"):
         ax.axhline(ln / q["c"], color="tab:cyan", lw=0.8, ls="-.",
                    label="A3 (c) needs 2 ln(1/alpha)/c")
+    ds = (q.get("closed_form_inputs") or {}).get("delta_s")
+    if ds:
+        ax.axhline(ds, color="tab:red", lw=1.0, ls=(0, (4, 2)),
+                   label=f"sensor period delta_s = {ds:g} s (trigger.grid; the conditions "
+                         "use delta floored to it)")
     if q.get("eta", 0) > 0:
         ax.axvline(q["eta"], color="k", ls="--", lw=0.8, label=f"design eta = {q['eta']:.3g}")
     if q.get("eta_max_closed_form"):
