@@ -304,7 +304,10 @@ def load_certificate(path: str | Path) -> Certificate:
     if not path.is_file():
         raise ScenarioError("certificate", f"{str(path)!r} is not a file")
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("certificate", f"{path} is not a JSON text file: byte {exc.start} "
+                            "is not UTF-8 (is it a binary file?)") from None
     except json.JSONDecodeError as exc:
         raise ScenarioError("certificate", f"{path} is not valid JSON: {exc}") from None
     if not isinstance(data, dict):

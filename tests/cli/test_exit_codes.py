@@ -114,3 +114,11 @@ def test_user_model_next_to_the_scenario_is_importable(tmp_path: Path) -> None:
     res = run("show", str(proj / "vdp.toml"), cwd=proj.parent)
     assert res.returncode == 2 and "model.factory" in res.stderr
     assert "cannot import module 'vdp_model'" in res.stderr
+
+
+def test_binary_certificate_is_bad_input(tmp_path: Path) -> None:
+    p = tmp_path / "c.json"
+    p.write_bytes(b"\x89PNG\r\n\x1a\n\xd0\xff" * 4)
+    for args in (("report", str(p)), ("simulate", "paper-case1", "--certificate", str(p))):
+        res = run(*args, "--out", str(tmp_path / "o"), cwd=tmp_path)
+        assert res.returncode == 2 and "certificate" in res.stderr and "UTF-8" in res.stderr
