@@ -116,13 +116,16 @@ class Stages:
     @contextlib.contextmanager
     def stage(self, name: str, text: str) -> Iterator[None]:
         """Run one stage: callback at the start, timing recorded and reported at the end
-        (also when the stage raises, so a failing stage still shows how long it ran)."""
+        (also when the stage raises: its text then ends in ``-- FAILED``)."""
         if self.progress is not None:
             self.progress(name, text, None)
         tic = time.perf_counter()
+        failed = True
         try:
             yield
+            failed = False
         finally:
             self.timings[name] = time.perf_counter() - tic
             if self.progress is not None:
-                self.progress(name, text, self.timings[name])
+                self.progress(name, f"{text} -- FAILED" if failed else text,
+                              self.timings[name])

@@ -40,5 +40,5 @@ def test_failing_stage_is_reported_and_timed() -> None:
     with pytest.raises(RuntimeError), st.stage("region", "A2"):
         raise RuntimeError("solver blew up")
     assert calls[0] == ("region", "A2", None)
-    assert calls[1][0] == "region" and calls[1][2] is not None and calls[1][2] >= 0
+    assert calls[1][:2] == ("region", "A2 -- FAILED") and calls[1][2] >= 0
     assert "region" in st.timings

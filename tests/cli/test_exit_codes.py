@@ -90,7 +90,7 @@ def test_internal_error_exits_3_with_a_log(tmp_path: Path) -> None:
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     out = tmp_path / "out"
-    res = run("certify", str(p), "--out", str(out), cwd=elsewhere)
+    res = run("certify", str(p), "--out", str(out), "--quiet", cwd=elsewhere)
     assert res.returncode == 3, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "internal error" in lines[0] and "RuntimeError" in lines[0]

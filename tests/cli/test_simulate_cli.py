@@ -85,7 +85,7 @@ def _write_certificate(path: Path) -> None:
     L_source 'test'), so the run can only show these values if it read the file."""
     from stmpc_verify import load_problem
     from stmpc_verify.certificate import Certificate, inconclusive_check
-    from tests.test_controllers import lqr_reference_design
+    from tests.controllers.test_controllers import lqr_reference_design
 
     pb = load_problem("paper-case1")
     des = lqr_reference_design(pb)
