@@ -295,6 +295,14 @@ class Scenario(_Strict):
         """Folder of the file the scenario was loaded from (``None`` for built-ins/data)."""
         return self._source_dir
 
+    def __eq__(self, other: object) -> bool:
+        """Equal when the data are equal (where the file was loaded from does not count)."""
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return self.to_data() == other.to_data()
+
+    __hash__ = None  # type: ignore[assignment]  # mutable pydantic model, as before
+
     @field_validator("schema_")
     @classmethod
     def _schema(cls, v: str) -> str:

@@ -12,7 +12,7 @@ from stmpc_verify import load_problem
 from stmpc_verify.errors import ScenarioError
 from stmpc_verify.simlog import load_log
 from stmpc_verify.simulate import SUMMARY_SCHEMA, simulate
-from tests.test_controllers import lqr_reference_design
+from tests.controllers.test_controllers import lqr_reference_design
 
 
 @pytest.fixture(scope="module")
