@@ -57,7 +57,7 @@ class ModelSpec(_Strict):
 
 
 class TrajectorySpec(_Strict):
-    """The reference: a planar path (spec sec. 3, 7) or a constant equilibrium (regulation).
+    """The reference: a planar path (docs/math.md §3, §7) or a constant equilibrium (regulation).
 
     ``kind = "constant"`` is a regulation problem: the reference is the equilibrium
     ``x_d(t) = x_eq`` with input ``u_d(t) = u_eq``, checked when the problem is built to satisfy
