@@ -139,7 +139,7 @@ def test_constant_reference_is_the_equilibrium() -> None:
     ({"x_eq": None}, "trajectory", "needs both"),
 ])
 def test_constant_reference_bad_input(traj: dict, field: str, needle: str) -> None:
-    traj = {k: v for k, v in traj.items()}
+    from stmpc_verify.problem import build
     from stmpc_verify.scenario import scenario_from_data
 
     if any(v is None for v in traj.values()):
@@ -153,17 +153,18 @@ def test_constant_reference_bad_input(traj: dict, field: str, needle: str) -> No
             else:
                 data["trajectory"][k] = v
         with pytest.raises(ScenarioError, match=needle) as err:
-            scenario_from_data(data, source_dir=here)
+            build(scenario_from_data(data, source_dir=here))
     else:
         with pytest.raises(ScenarioError, match=needle) as err:
-            _vdp_scenario(**traj)
+            build(_vdp_scenario(**traj))
     assert err.value.field.startswith(field)
 
 
 def test_zero_speed_check_still_applies_to_paths() -> None:
+    from stmpc_verify.problem import build
     from stmpc_verify.scenario import load_scenario
 
     with pytest.raises(ScenarioError, match="speed reaches 0"):
-        load_scenario("paper-case1").with_updates(
+        build(load_scenario("paper-case1").with_updates(
             {"trajectory.kind": "expr", "trajectory.x": "1", "trajectory.y": "0",
-             "trajectory.params": {}})
+             "trajectory.params": {}}))
