@@ -70,13 +70,17 @@ class Progress:
                 print(f"[{self.prefix}] {stage:<13} {seconds:7.1f} s  {text}",
                       file=self.stream, flush=True)
             return
+        from rich.markup import escape
+
         if seconds is None:
             self._stop()
-            self._status = self._console.status(f"[bold]{stage}[/]: {text}", spinner="dots")
+            self._status = self._console.status(f"[bold]{escape(stage)}[/]: {escape(text)}",
+                                                spinner="dots")
             self._status.start()
         else:
             self._stop()
-            self._console.print(f"  [green]done[/] {stage:<13} {seconds:6.1f} s  {text}")
+            self._console.print(f"  [green]done[/] {escape(stage):<13} {seconds:6.1f} s  "
+                                f"{escape(text)}", highlight=False)
 
     def message(self, text: str) -> None:
         """One free-text line (e.g. an audit case's verdict), unless quiet."""

@@ -42,3 +42,14 @@ def test_failing_stage_is_reported_and_timed() -> None:
     assert calls[0] == ("region", "A2", None)
     assert calls[1][:2] == ("region", "A2 -- FAILED") and calls[1][2] >= 0
     assert "region" in st.timings
+
+
+def test_rich_mode_prints_done_lines_and_keeps_brackets() -> None:
+    buf = io.StringIO()
+    prog = Progress("rich", stream=buf)
+    st = Stages(prog)
+    with st.stage("closed-forms", "eta_max, [r, eta] map"):
+        pass
+    prog.close()
+    out = buf.getvalue()
+    assert "done" in out and "closed-forms" in out and "[r, eta] map" in out
