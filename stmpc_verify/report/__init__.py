@@ -28,6 +28,7 @@ from .hints import (
     by_construction,
     design_warnings,
     grid_floor_note,
+    grid_floored,
     hint_for,
     lqr_convention,
     name_states,
@@ -63,11 +64,15 @@ def _cell(c: Check, required: dict[str, Any], cert: Certificate) -> dict[str, An
     unit = unit_of(c, cert)
     u = "" if unit.startswith("-") or unit in ("n/a", "input units") else f" {unit}"
     construction = by_construction(c)
+    floored = grid_floored(c, cert)
     margin = "n/a" if c.value is None or c.threshold is None else fmt(c.margin, 3)
     return {"id": c.id, "form": c.form, "verdict": c.verdict,
             "mark": "holds by construction" if construction else _MARK[c.verdict],
             "by_construction": construction,
-            "text": f"{fmt(c.value)}{u} {c.sense} {fmt(c.threshold)}{u} (margin {margin})",
+            "text": f"{fmt(c.value)}{u} {c.sense} {fmt(c.threshold)}{u} (margin {margin})"
+                    + ("" if floored is None else
+                       f"; at delta = {fmt(floored[3])} s, min(delta_min, T) floored to the "
+                       f"{fmt(floored[2])} s grid"),
             "unit": unit, "meaning": h.meaning if h else "n/a",
             "moves": h.moves if h else "n/a",
             "evidence": c.evidence.value, "required": None if req is None else req.value,

@@ -32,7 +32,8 @@ from typing import Any
 from ..certificate import Certificate, Check
 
 __all__ = ["Hint", "HINTS", "hint_for", "why_lines", "by_construction", "design_warnings",
-           "grid_floor_note", "lqr_convention", "num", "unit_of", "worst_input", "name_states"]
+           "grid_floor_note", "grid_floored", "lqr_convention", "num", "unit_of", "worst_input",
+           "name_states"]
 
 #: The moves of delta_min (Lemma 2), shared by the checks that need a longer inter-trigger time.
 _DELTA = "smaller L (smaller Lipschitz box), larger r - d, shorter T, smaller eta"
@@ -204,8 +205,10 @@ def by_construction(c: Check) -> bool:
     return False
 
 
-def grid_floor_note(c: Check, cert: Certificate) -> str | None:
-    """For the checks evaluated at the grid-floored inter-trigger time, the floor in numbers."""
+def grid_floored(c: Check, cert: Certificate) -> tuple[float, float, float, float] | None:
+    """``(delta_min, T, delta_s, floor)`` for a check evaluated at the grid-floored
+    inter-trigger time ``floor_(delta_s)(min(delta_min, T))`` (the consistent A3, H1, H2 and
+    Theorem-1 forms, docs/math.md §8.1); ``None`` for the others."""
     if c.condition not in ("A3", "H1", "H2", "theorem1") or c.form == "paper":
         return None
     from ..conditions import grid_floor
@@ -213,13 +216,20 @@ def grid_floor_note(c: Check, cert: Certificate) -> str | None:
     q = cert.quantities
     inp = q.get("closed_form_inputs", {})
     bound = q.get("design", {}).get("bound", "gronwall")
-    key = {"paper-linexp": "paper-linexp", "paper-literal": "paper-literal"}.get(bound,
-                                                                               "gronwall")
+    key = bound if bound in ("paper-linexp", "paper-literal") else "gronwall"
     dm = q.get("delta_min", {}).get(key, {}).get("value")
     ds, T = inp.get("delta_s"), q.get("T")
     if dm is None or ds is None or T is None:
         return None
-    fl = grid_floor(float(dm), float(T), float(ds))
+    return float(dm), float(T), float(ds), grid_floor(float(dm), float(T), float(ds))
+
+
+def grid_floor_note(c: Check, cert: Certificate) -> str | None:
+    """For the checks evaluated at the grid-floored inter-trigger time, the floor in numbers."""
+    g = grid_floored(c, cert)
+    if g is None:
+        return None
+    dm, T, ds, fl = g
     return (f"delta = floor_(delta_s)(min(delta_min, T)) = floor_{num(ds)} s(min({num(dm)} s, "
             f"{num(T)} s)) = {num(fl)} s (the trigger's instants are on the {num(ds)} s grid)")
 
