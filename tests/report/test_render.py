@@ -95,3 +95,13 @@ def test_states_and_inputs_named_with_units_never_indexed(rendered: tuple) -> No
     assert "worst state v (m/s)" in md
     assert "`H4.toolkit` fails: 1228 N > 0 N (worst: input F_v (N) at t = 5.61 s)" in md
     assert "States: `x` (m), `y` (m), `psi` (rad)" in md
+
+
+def test_grid_floor_shown_where_the_floored_delta_is_used(rendered: tuple) -> None:
+    """A3.sharp shows 0 against c* min(delta_min, T) with delta_min = 1.24e-6 s: the table
+    says the value uses delta floored to the sensor grid (0 s), the detail gives the numbers."""
+    _cert, md, _page = rendered
+    row = next(ln for ln in md.splitlines() if ln.startswith("| Assumption 3"))
+    assert "`A3.sharp`: 0 >= 0.4463" in row and "at delta = 0 s" in row
+    assert "floored to the 0.01 s grid" in row
+    assert "floor_0.01 s(min(1.240e-06 s, 0.7 s)) = 0 s" in md
