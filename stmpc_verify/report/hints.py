@@ -307,8 +307,12 @@ def design_warnings(cert: Certificate) -> list[str]:
     if eta is not None and eta_max is not None and eta > eta_max:
         out.append(f"the scenario's eta = {num(eta)} is above eta_max = {num(eta_max)} of this "
                    "design: no certificate at this disturbance bound")
-    elif eta is not None and eta_max is None and eta > 0:
-        out.append(f"no eta > 0 makes every required check hold for this design (scenario "
+    elif eta is not None and eta_max is None and q.get("eta_max_blockers"):
+        out.append("no eta_max for this design: required checks outside the eta search fail "
+                   f"at the design as given (scenario eta = {num(eta)}; see 'What blocks "
+                   "eta_max')")
+    elif eta is not None and eta_max is None:
+        out.append(f"no eta > 0 makes the closed-form checks hold for this design (scenario "
                    f"eta = {num(eta)})")
     r_file = sc.get("terminal", {}).get("r")
     if r_file is not None and r is not None and not math.isclose(float(r_file), float(r),

@@ -132,6 +132,9 @@ def test_by_construction_only_for_self_comparisons() -> None:
     ({"T": 0.1}, {"horizon": {"control_period": 0.1, "T": 0.1}}, "one-step horizon"),
     ({"eta_max": 1e-3, "eta": 3e-3}, {}, "above eta_max"),
     ({"r": 0.5}, {}, "r = 0.2, was replaced by the computed r = 0.5"),
+    ({"eta_max": None}, {}, "no eta_max for this design: required checks outside the eta "
+                            "search fail"),
+    ({"eta_max": None, "eta_max_blockers": []}, {}, "no eta > 0 makes the closed-form"),
 ])
 def test_design_warnings(q: dict, scen: dict, needle: str) -> None:
     base = _with_q(_cert(), x0_error_P=10.0, eta_max=1.0)
