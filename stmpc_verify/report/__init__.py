@@ -170,7 +170,9 @@ def _context(cert: Certificate) -> dict[str, Any]:
     inames = q.get("input_names") or []
     iunits = q.get("input_units") or ["not given"] * len(inames)
     constructed = [c.id for c in cert.checks if by_construction(c)]
-    return {"cert": cert, "q": q, "rows": check_rows(cert), "basis": evidence_basis(cert),
+    basis = [{**b, "shown": ", ".join(i + (" (by construction)" if i in constructed else "")
+                                      for i in b["ids"])} for b in evidence_basis(cert)]
+    return {"cert": cert, "q": q, "rows": check_rows(cert), "basis": basis,
             "why": why_lines(cert, failing),
             "blockers": why_lines(cert, blockers) + [
                 b for b in q.get("eta_max_blockers") or [] if b not in by_id],
