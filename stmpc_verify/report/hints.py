@@ -13,8 +13,11 @@ formulas (docs/math.md §5, the functions in :mod:`stmpc_verify.bounds` and
 * A3: ``c min(delta, T) >= 2 ln(1/alpha)``: the left side grows with ``c`` (``lmin(Q)/lmax(P)``
   or ``c* = lmin(P^-1 Q)``) and with ``delta`` (Lemma 2); the right side falls as ``alpha -> 1``
   (but ``d = alpha r`` then grows and ``r - d`` shrinks, which lowers ``delta_min``);
-* H1: ``min(delta, T) >= (1 - alpha) T``; H2: ``sup (T - d + tau) e^{-c tau/2} <= alpha T``
-  (``d`` here the shortest inter-trigger time): both easier with larger ``delta`` and ``alpha``;
+* H1: ``min(delta, T) >= (1 - alpha) T``; H2: ``sup_[0, d] (T - d + tau) e^{-c tau/2} <= alpha T``
+  (``d`` here the shortest inter-trigger time): both easier with larger ``delta`` and ``alpha``.
+  The H2 supremum does not grow with ``d``: for ``d' > d`` every term on ``[0, d]`` drops by
+  ``(d' - d) e^{-c tau/2}``, and on the added range ``[d, d']`` the terms stay below
+  ``T e^{-c d/2}``, the old term at ``tau = d``; it falls with ``c`` (each term does);
 * H3: ``c* r >= 2 w_bar``: larger ``r``, larger ``c*``, smaller ``eta``;
 * ``trigger.grid``: ``min(delta_min, T) >= delta_s``: as Lemma 2.
 

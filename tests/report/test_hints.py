@@ -143,3 +143,35 @@ def test_design_warnings(q: dict, scen: dict, needle: str) -> None:
     if scen:
         cert = cert.model_copy(update={"scenario": {**cert.scenario, **scen}})
     assert any(needle in w for w in design_warnings(cert)), design_warnings(cert)
+
+
+@given(c=st.floats(1e-2, 1e3), d=st.floats(1e-3, 0.69), alpha=st.floats(0.05, 0.999))
+def test_h2_and_a3_directions_of_the_hints(c, d, alpha) -> None:  # noqa: ANN001
+    """H2's left side does not grow with the inter-trigger time or c*; A3's margin grows with
+    delta and c* (the hints: 'longer inter-trigger time', 'larger c*', 'alpha closer to 1')."""
+    from stmpc_verify.conditions.feasibility import h2_consistent
+    from stmpc_verify.conditions.assumption3 import assumption3_sharp
+
+    T = 0.7
+
+    def h2(**k: float) -> float:
+        return h2_consistent(c_star=k["c"], delta_min=k["d"], alpha=k["a"], T=T).value
+
+    kw = {"c": c, "d": d, "a": alpha}
+    assert _moves(h2, kw, "d", -1, 1.01) and _moves(h2, kw, "c", -1)
+
+    def a3_margin(**k: float) -> float:
+        ch = assumption3_sharp(c_star=k["c"], alpha=k["a"], delta_min=k["d"], T=T)
+        return ch.value - ch.threshold
+
+    assert _moves(a3_margin, kw, "d", +1, 1.01) and _moves(a3_margin, kw, "c", +1)
+    if alpha * 1.0005 < 1:
+        assert _moves(a3_margin, kw, "a", +1, 1.0005)
+
+
+def test_h2_direction_check_rejects_a_broken_supremum() -> None:
+    """Broken variant: a supremum that grows with delta fails the same check."""
+    def broken(**k: float) -> float:
+        return (0.7 + k["d"]) * math.exp(-k["c"] * 0.0)
+
+    assert not _moves(broken, {"c": 1.0, "d": 0.1, "a": 0.8}, "d", -1, 1.01)
