@@ -149,8 +149,8 @@ def test_design_warnings(q: dict, scen: dict, needle: str) -> None:
 def test_h2_and_a3_directions_of_the_hints(c, d, alpha) -> None:  # noqa: ANN001
     """H2's left side does not grow with the inter-trigger time or c*; A3's margin grows with
     delta and c* (the hints: 'longer inter-trigger time', 'larger c*', 'alpha closer to 1')."""
-    from stmpc_verify.conditions.feasibility import h2_consistent
     from stmpc_verify.conditions.assumption3 import assumption3_sharp
+    from stmpc_verify.conditions.feasibility import h2_consistent
 
     T = 0.7
 
