@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import html5lib
+
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "tests" / "data" / "regulation"
 STAGES = ("problem", "terminal", "lipschitz", "frame", "region", "h5", "theorem1",
@@ -44,6 +46,7 @@ def test_regulation_certify_default_folder_progress_and_units(tmp_path: Path) ->
     q = data["quantities"]
     assert q["state_units"] == ["-", "-"] and q["input_names"] == ["u"]
     md = (out / "vdp-regulation" / "index.md").read_text()
+    html5lib.HTMLParser(strict=True).parse((out / "vdp-regulation" / "index.html").read_text())
     assert "States: `x1` (-), `x2` (-)." in md
     assert " m)" not in md and "(m)" not in md
     assert "P convention (terminal design 'lqr')" in md
