@@ -31,6 +31,7 @@ from .hints import (
     grid_floored,
     hint_for,
     lqr_convention,
+    moves_for,
     name_states,
     unit_of,
     why_lines,
@@ -74,7 +75,7 @@ def _cell(c: Check, required: dict[str, Any], cert: Certificate) -> dict[str, An
                        f"; at delta = {fmt(floored[3])} s, min(delta_min, T) floored to the "
                        f"{fmt(floored[2])} s grid"),
             "unit": unit, "meaning": h.meaning if h else "n/a",
-            "moves": h.moves if h else "n/a",
+            "moves": moves_for(c, cert),
             "evidence": c.evidence.value, "required": None if req is None else req.value,
             "title": c.title, "formula": c.formula, "margin": margin,
             "method": c.method, "note": name_states(c.note, cert), "equation": c.equation,

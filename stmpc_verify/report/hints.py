@@ -35,7 +35,8 @@ from typing import Any
 from ..certificate import Certificate, Check
 
 __all__ = ["Hint", "HINTS", "hint_for", "why_lines", "by_construction", "design_warnings",
-           "grid_floor_note", "grid_floored", "lqr_convention", "num", "unit_of", "worst_input",
+           "grid_floor_note", "grid_floored", "lqr_convention", "moves_for", "num", "unit_of",
+           "worst_input",
            "name_states"]
 
 #: The moves of delta_min (Lemma 2), shared by the checks that need a longer inter-trigger time.
@@ -237,6 +238,29 @@ def grid_floor_note(c: Check, cert: Certificate) -> str | None:
             f"{num(T)} s)) = {num(fl)} s (the trigger's instants are on the {num(ds)} s grid)")
 
 
+#: Moves of A3 and H2 when the inter-trigger time is capped at T (delta_min >= T): then
+#: A3 reads c* T >= 2 ln(1/alpha) and H2 sup_[0, T] tau e^{-c* tau/2} <= alpha T, i.e.
+#: T >= 2 / (e c* alpha) when T > 2/c*: both ease with a longer T, not a shorter one.
+_CAPPED = {
+    "A3": "here delta is capped at T (delta_min >= T), so: a longer T (while delta_min stays "
+          "above it), larger c or c* (larger lmin(Q) relative to P), alpha closer to 1",
+    "H2": "here delta is capped at T (delta_min >= T), so: a longer T (while delta_min stays "
+          "above it), larger c*, alpha closer to 1",
+}
+
+
+def moves_for(c: Check, cert: Certificate) -> str:
+    """The parameter moves of ``c``: its hint's, or, for A3/H2 evaluated at the cap
+    ``delta = T``, the capped moves (:data:`_CAPPED`; a shorter T would not help there)."""
+    h = hint_for(c.id)
+    if h is None:
+        return "n/a"
+    g = grid_floored(c, cert)
+    if g is not None and c.condition in _CAPPED and g[0] >= g[1]:
+        return _CAPPED[c.condition]
+    return h.moves
+
+
 def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> list[str]:
     """One line per failing or inconclusive check: value and threshold with units, the
     meaning, and which parameter moves it in which direction (``short``: without the
@@ -261,10 +285,11 @@ def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> li
                 line += f" ({name_states(c.note, cert)})"
             if c.condition == "H4" and worst_input(c, cert):
                 line += f" (worst: {worst_input(c, cert)})"
+        moves = moves_for(c, cert)
         if h and short:
-            line += f"; moves it: {h.moves}"
+            line += f"; moves it: {moves}"
         elif h:
-            line += f" -- {h.meaning}. Moves it: {h.moves}."
+            line += f" -- {h.meaning}. Moves it: {moves}."
         floor = None if short else grid_floor_note(c, cert)
         if floor:
             line += f" Evaluated at {floor}."

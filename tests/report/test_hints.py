@@ -175,3 +175,31 @@ def test_h2_direction_check_rejects_a_broken_supremum() -> None:
         return (0.7 + k["d"]) * math.exp(-k["c"] * 0.0)
 
     assert not _moves(broken, {"c": 1.0, "d": 0.1, "a": 0.8}, "d", -1, 1.01)
+
+
+def test_capped_inter_trigger_time_reverses_the_T_direction() -> None:
+    """With delta_min >= T the conditions use delta = T: A3's margin and H2's slack then grow
+    with T, so the hint says 'a longer T' (and the uncapped hint's 'shorter T' would be wrong)."""
+    from stmpc_verify.conditions.assumption3 import assumption3_sharp
+    from stmpc_verify.conditions.feasibility import h2_consistent
+    from stmpc_verify.report.hints import moves_for
+
+    def a3(**k: float) -> float:
+        ch = assumption3_sharp(c_star=5.0, alpha=0.8, delta_min=10.0, T=k["T"])
+        return ch.value - ch.threshold
+
+    def h2_slack(**k: float) -> float:
+        ch = h2_consistent(c_star=5.0, delta_min=10.0, alpha=0.8, T=k["T"])
+        return ch.threshold - ch.value
+
+    for T in (0.5, 1.0, 2.0):
+        assert _moves(a3, {"T": T}, "T", +1) and _moves(h2_slack, {"T": T}, "T", +1)
+    cert = _cert()
+    by_id = {c.id: c for c in cert.checks}
+    assert "shorter T" in moves_for(by_id["A3.sharp"], cert)          # delta_min << T
+    q = dict(cert.quantities)
+    q["delta_min"] = {k: {"value": 5.0, "capped": q["T"]} for k in q["delta_min"]}
+    capped = cert.model_copy(update={"quantities": q})
+    for cid in ("A3.sharp", "H2.consistent"):
+        text = moves_for(by_id[cid], capped)
+        assert "a longer T" in text and "shorter T" not in text
