@@ -90,7 +90,9 @@ def test_internal_error_exits_3_with_a_log(tmp_path: Path) -> None:
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     out = tmp_path / "out"
-    res = run("certify", str(p), "--out", str(out), "--quiet", cwd=elsewhere)
+    loud = run("certify", str(p), "--out", str(tmp_path / "loud"), cwd=elsewhere)
+    assert loud.returncode == 3 and "[certify] problem" in loud.stderr and "FAILED" in loud.stderr
+    res = run("certify", str(p), "--out", str(out), "--quiet", cwd=elsewhere)   # --quiet
     assert res.returncode == 3, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "internal error" in lines[0] and "RuntimeError" in lines[0]

@@ -1,7 +1,7 @@
 """A regulation problem with a textbook user model next to its scenario, end to end (issue 11):
 certify without --out writes the untracked working folder (never certificates/), shows one
-progress line per stage on a non-terminal stderr, --quiet silences it, and the report speaks
-in the model's own state names and units."""
+progress line per stage on a non-terminal stderr, and the report speaks in the model's own
+state names and units."""
 
 from __future__ import annotations
 
@@ -53,9 +53,7 @@ def test_regulation_certify_default_folder_progress_and_units(tmp_path: Path) ->
     if q["r"] != 0.2:   # the computed LQR region replaces the file's r = 0.2: both values shown
         assert "the radius given in the file, r = 0.2, was replaced by the computed" in md
 
-    quiet = run("certify", str(proj / "vdp-regulation.toml"), "--quiet", "--out",
-                str(tmp_path / "q"), cwd=work)
-    assert quiet.returncode == res.returncode and quiet.stderr == ""
+    # --quiet: tests/cli/test_exit_codes.py (one stderr line where the stage line would be)
 
 
 def test_regulation_simulate_metrics_in_the_models_units(tmp_path: Path) -> None:
