@@ -26,6 +26,14 @@ from .errors import ScenarioError
 WORK_DIR = Path("stmpc-verify-out")
 
 
+def stage_printer(quiet: bool = False, prefix: str = "certify"):  # noqa: ANN201
+    """The certify progress callback for a subcommand (kept for the subcommands that used
+    main's name for it): :func:`stmpc_verify.progress.progress_for`."""
+    from .progress import progress_for
+
+    return progress_for(quiet, prefix)
+
+
 def _cfg_certify(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="built-in name or path to a scenario .toml")
     p.add_argument("--out", type=Path, default=None,
