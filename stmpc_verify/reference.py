@@ -106,7 +106,8 @@ class Reference:
         if not np.all(np.isfinite(res)) or np.max(np.abs(res)) > tol:
             i = int(np.argmax(np.where(np.isfinite(res), np.abs(res), np.inf)))
             unit = model.state_units[i]
-            rate = "1/s" if unit in ("", "-") else f"{unit}/s"
+            rate = ("1/s" if unit in ("", "-") else
+                    f"{unit}^2" if unit.endswith("/s") else f"{unit}/s")
             raise ScenarioError("trajectory.x_eq", f"(x_eq, u_eq) is not an equilibrium: "
                                 f"f(x_eq, u_eq, 0) = {res[i]:.3g} {rate} in "
                                 f"d{model.state_names[i]}/dt (tolerance {tol:.1e})")

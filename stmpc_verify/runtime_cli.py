@@ -119,6 +119,17 @@ def _check_floats(args: argparse.Namespace) -> None:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
 
 
+def _check_duration(args: argparse.Namespace, problem: Problem) -> None:
+    """``--duration`` within the plant-step limit of a scenario (bad input, not a MemoryError)."""
+    from .scenario import MAX_PLANT_STEPS
+
+    if args.duration is not None:
+        steps = args.duration / problem.scenario.simulation.plant_step
+        if steps > MAX_PLANT_STEPS:
+            raise ScenarioError("--duration", f"{steps:.3g} plant steps; at most "
+                                f"{MAX_PLANT_STEPS:g} (the log would not fit in memory)")
+
+
 class _Progress:
     """Closed-loop progress on stderr: a rich bar on a terminal; otherwise one plain line per
     finished controller run with its wall time; nothing with ``--quiet``."""
@@ -330,6 +341,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
                             f"(known: {', '.join(CONTROLLERS)})")
     _check_floats(args)
     problem = load_run_problem(args)
+    _check_duration(args, problem)
     design = load_design(problem, args.certificate)
     out = Path(args.out or WORK_DIR / f"sim-{problem.scenario.name}-{args.controller}")
     with _Progress(args.quiet, "simulate") as prog:
@@ -360,6 +372,7 @@ def _run_compare(args: argparse.Namespace) -> int:
 
     _check_floats(args)
     problem = load_run_problem(args)
+    _check_duration(args, problem)
     design = load_design(problem, args.certificate)
     out = Path(args.out or WORK_DIR / f"compare-{problem.scenario.name}")
     with _Progress(args.quiet, "compare") as prog:

@@ -43,6 +43,13 @@ MatrixSpec = list[float] | list[list[float]]
 #: (for the Falcon AUV m/s^2 and rad/s^2). 1e6 is far beyond any physical disturbance, and
 #: above about 1e154 the closed forms (``eta**2`` in Lemma 2) overflow a float.
 ETA_LIMIT = 1e6
+#: Largest magnitude accepted for any number of a scenario: far beyond any physical value,
+#: and its square (weights, norms) still fits a float (1e200 < 1.8e308).
+MAGNITUDE_LIMIT = 1e100
+#: Largest OCP horizon N = T / control_period and simulation length duration / plant_step
+#: (beyond them the transcription or the log would not fit in memory: bad input, not a crash).
+MAX_HORIZON_STEPS = 10_000
+MAX_PLANT_STEPS = 10_000_000
 
 
 class _Strict(BaseModel):
@@ -425,7 +432,33 @@ def scenario_from_data(data: dict[str, Any], source: str = "<data>",
     except ValidationError as exc:
         raise _first_error(exc) from None
     sc._source_dir = None if source_dir is None else str(Path(source_dir).resolve())
+    _check_sizes(sc)
     return sc
+
+
+def _check_sizes(sc: Scenario) -> None:
+    """Huge finite numbers and grids that would not fit in memory are bad input."""
+    def walk(node: Any, path: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, f"{path}.{k}" if path else str(k))
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                walk(v, f"{path}[{i}]")
+        elif isinstance(node, float) and abs(node) > MAGNITUDE_LIMIT:
+            raise ScenarioError(path, f"{node:g} exceeds the accepted magnitude "
+                                f"{MAGNITUDE_LIMIT:g} (far beyond a physical value; products "
+                                "of such numbers overflow a float)")
+
+    walk({k: v for k, v in sc.to_data().items() if k != "assumptions"}, "")
+    N = sc.horizon.T / sc.horizon.control_period
+    if N > MAX_HORIZON_STEPS:
+        raise ScenarioError("horizon.T", f"{N:.0f} control periods; at most "
+                            f"{MAX_HORIZON_STEPS} (the OCP would not fit in memory)")
+    steps = sc.simulation.duration / sc.simulation.plant_step
+    if steps > MAX_PLANT_STEPS:
+        raise ScenarioError("simulation.duration", f"{steps:.3g} plant steps; at most "
+                            f"{MAX_PLANT_STEPS:g} (the log would not fit in memory)")
 
 
 def builtin_scenarios() -> dict[str, str]:
@@ -503,7 +536,11 @@ def matrix(spec: MatrixSpec, n: int, field: str, *, pd: bool = True) -> np.ndarr
     ScenarioError
         Naming ``field`` for a wrong shape, asymmetry or a non-positive-definite matrix.
     """
-    a = np.asarray(spec, dtype=float)
+    try:
+        a = np.asarray(spec, dtype=float)
+    except ValueError:
+        raise ScenarioError(field, "rows of different lengths (a full matrix needs equal "
+                            "rows; a list of numbers is its diagonal)") from None
     if a.ndim == 1:
         if a.size != n:
             raise ScenarioError(field, f"diagonal has {a.size} entries, expected {n}")

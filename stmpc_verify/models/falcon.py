@@ -53,6 +53,9 @@ def falcon(**overrides: float) -> Model:
     for key, val in (("m - X_udot", Mu), ("m - Y_vdot", Mv), ("Iz - N_rdot", Mr)):
         if not val > 0:
             raise ScenarioError("model.params", f"added-mass term {key} = {val} must be > 0")
+    for key in ("m", "Iz"):
+        if not p[key] > 0:
+            raise ScenarioError(f"model.params.{key}", f"must be > 0, got {p[key]:g}")
     if p["tau_max"] <= 0:
         raise ScenarioError("model.params.tau_max", "must be > 0")
 

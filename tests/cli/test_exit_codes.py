@@ -124,3 +124,22 @@ def test_binary_certificate_is_bad_input(tmp_path: Path) -> None:
     for args in (("report", str(p)), ("simulate", "paper-case1", "--certificate", str(p))):
         res = run(*args, "--out", str(tmp_path / "o"), cwd=tmp_path)
         assert res.returncode == 2 and "certificate" in res.stderr and "UTF-8" in res.stderr
+
+
+@pytest.mark.parametrize("path, value, field, needle", [
+    ("weights.Q", [1e308] * 6, "weights.Q[0]", "exceeds the accepted magnitude"),
+    ("x0", [1e300] * 6, "x0[0]", "exceeds the accepted magnitude"),
+    ("horizon.T", 1e9, "horizon.T", "at most 10000"),
+    ("simulation.duration", 1e12, "simulation.duration", "would not fit in memory"),
+    ("weights.Q", [[1.0, 2.0], [3.0]], "weights.Q", "rows of different lengths"),
+    ("model.params", {"m": -5.0}, "model.params.m", "must be > 0"),
+])
+def test_huge_or_malformed_numbers_are_bad_input(tmp_path: Path, path: str, value: object,
+                                                 field: str, needle: str) -> None:
+    """Each of these crashed (OverflowError, MemoryError, ValueError: exit 1 or 3) or ran
+    with a negative mass; now one line naming the field, exit 2."""
+    p = _toml(tmp_path, "bad", **{path: value})
+    res = run("certify", str(p), "--quiet", "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.startswith(f"stmpc-verify: error: {field}: ") and needle in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
