@@ -330,7 +330,8 @@ def design_warnings(cert: Certificate) -> list[str]:
     dt = sc.get("horizon", {}).get("control_period")
     if T is not None and dt and round(float(T) / float(dt)) == 1:
         out.append(f"one-step horizon: T = {num(T)} s = one control period ({num(dt)} s); the "
-                   "OCP optimises a single input and the trigger can only sample every step")
+                   "OCP optimises a single input and the next trigger comes at most one "
+                   "control period later")
     eta, eta_max = q.get("eta"), q.get("eta_max")
     if eta is not None and eta_max is not None and eta > eta_max:
         out.append(f"the scenario's eta = {num(eta)} is above eta_max = {num(eta_max)} of this "
