@@ -6,6 +6,13 @@ shared by the runtime trigger and the offline conditions. Each reading is its ow
 * ``paper-literal``: the formulas as printed (spec flags them [ERROR]); reproduced, never trusted.
 * ``paper-linexp``: the paper-consistent linear-times-exponential bound (spec [RECON]).
 * ``gronwall``: the sharp Gronwall bound (recommended default).
+* ``lognorm``: the Gronwall bound with the one-sided Lipschitz constant (log-norm) ``mu`` of
+  the frame-corrected Jacobian in place of ``L``, valid for ``mu`` of either sign
+  (docs/bound-forms.md §1-§4).
+
+The constant a form grows with is its *growth* constant: ``L`` for the first three, ``mu``
+for ``lognorm``; every exponential below takes it as ``L``.  :func:`phi` is the one helper for
+``(e^{g tau} - 1)/g`` with its limit ``tau`` at ``g = 0`` (docs/bound-forms.md §1).
 
 Notation: ``L`` the Lipschitz constant in the P-norm (``L_P``), ``w_bar`` the bound on
 ``||n||_P`` (:func:`w_bar`), ``theta`` the consistent threshold (:func:`threshold`).
@@ -20,8 +27,23 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.special import lambertw
 
-BoundForm = Literal["gronwall", "paper-literal", "paper-linexp"]
-BOUND_FORMS: tuple[str, ...] = ("gronwall", "paper-literal", "paper-linexp")
+BoundForm = Literal["gronwall", "paper-literal", "paper-linexp", "lognorm"]
+BOUND_FORMS: tuple[str, ...] = ("gronwall", "paper-literal", "paper-linexp", "lognorm")
+#: Forms whose growth constant may be zero or negative (a log-norm, docs/bound-forms.md §1).
+SIGNED_FORMS: tuple[str, ...] = ("lognorm",)
+#: |g tau| below which :func:`phi` uses its series (relative error < 1e-16).
+_PHI_SERIES = 1e-8
+
+
+def phi(g: float, tau: float | np.ndarray):
+    """``(e^{g tau} - 1) / g`` for any real ``g``, with the limit ``tau`` at ``g = 0``
+    (docs/bound-forms.md §1: the disturbance term of Lemma 1 with growth ``g``)."""
+    tau = np.asarray(tau, float)
+    x = g * tau
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(np.abs(x) < _PHI_SERIES, tau * (1.0 + 0.5 * x),
+                       np.expm1(x) / (g if g != 0 else 1.0))
+    return out if out.ndim else float(out)
 
 
 def w_bar(P: np.ndarray, eta: float, basis: np.ndarray | None = None) -> float:
@@ -42,6 +64,14 @@ def lemma1_bound_gronwall(e0: float, tau: float | np.ndarray, L: float, wbar: fl
     return e0 * g + wbar / L * (g - 1.0)
 
 
+def lemma1_bound_lognorm(e0: float, tau: float | np.ndarray, mu: float, wbar: float):
+    """Log-norm Lemma 1 bound ``B_mu = e0 e^{mu tau} + w_bar (e^{mu tau} - 1)/mu`` (limit
+    ``e0 + w_bar tau`` at ``mu = 0``), valid for ``mu`` of either sign when ``mu`` bounds the
+    ``P``-log-norm of the frame-corrected Jacobian on a set convex in ``x`` that holds ``x``
+    and ``x_hat`` (Lemma 1, eq. (16); docs/bound-forms.md §1)."""
+    return e0 * np.exp(mu * np.asarray(tau)) + wbar * phi(mu, tau)
+
+
 def lemma1_bound_linexp(e0: float, tau: float | np.ndarray, L: float, wbar: float):
     """Paper-consistent Lemma 1 bound ``B_le = (e0 + w_bar tau) e^{L tau}`` (spec sec. 5.1
     [RECON]; the form used in proof eq. (19))."""
@@ -60,7 +90,8 @@ def lemma1_bound_paper(e0: float, tau: float | np.ndarray, l_f: float, eta: floa
 # -- rule (14): threshold ------------------------------------------------------------------------
 def threshold(r: float, d: float, L: float, T: float) -> float:
     """Consistent trigger threshold ``theta = (r - d) e^{-L T}`` (rule (14), spec sec. 5.2
-    [RECON]); P-norm units, delivers step (20): ``||e(t_{k+1})||_P e^{L T} <= r - d``."""
+    [RECON]); P-norm units, delivers step (20): ``||e(t_{k+1})||_P e^{L T} <= r - d``.
+    With the log-norm form ``L`` is ``mu`` (either sign; docs/bound-forms.md §2)."""
     return (r - d) * math.exp(-L * T)
 
 
@@ -108,7 +139,31 @@ def next_sample_interval(e0: float, theta: float, L: float, wbar: float,
         if eta * lam_max_P == 0 and e0 == 0:
             return math.inf
         return _root(lambda s: lemma1_bound_paper(e0, s, L, eta, lam_max_P) - theta, theta, L)
+    if form == "lognorm":
+        return next_sample_interval_lognorm(e0, theta, L, wbar)
     raise ValueError(f"unknown bound form {form!r}")
+
+
+def next_sample_interval_lognorm(e0: float, theta: float, mu: float, wbar: float) -> float:
+    """Crossing time of the log-norm bound, ``inf{tau > 0 : B_mu(tau) >= theta}`` (rule (14)
+    with :func:`lemma1_bound_lognorm`; docs/bound-forms.md §2).
+
+    ``B_mu(tau) = (e0 + w/mu) e^{mu tau} - w/mu`` gives ``e^{mu tau} = 1 + mu (theta - e0) /
+    (mu e0 + w)``, i.e. ``tau = log1p(mu (theta - e0) / (mu e0 + w)) / mu`` (``(theta - e0) /
+    w`` at ``mu = 0``).  For ``mu < 0`` the bound tends to ``w / |mu|`` and never reaches a
+    threshold at or above it: ``inf``.  Returns 0 when ``e0 >= theta``.
+    """
+    if e0 >= theta:
+        return 0.0
+    den = mu * e0 + wbar
+    if den <= 0.0:     # mu < 0 and e0 at or above the steady state w/|mu|: B_mu non-increasing
+        return math.inf
+    arg = mu * (theta - e0) / den
+    if arg <= -1.0:    # mu < 0, theta >= w/|mu|: the bound never reaches theta
+        return math.inf
+    if abs(arg) < _PHI_SERIES:
+        return (theta - e0) / den * (1.0 - 0.5 * arg)
+    return math.log1p(arg) / mu
 
 
 def _root(g, theta: float, L: float) -> float:  # noqa: ANN001
@@ -146,13 +201,26 @@ def delta_min_linexp(r: float, d: float, L: float, wbar: float, T: float) -> flo
     return float(np.real(lambertw(L * threshold(r, d, L, T) / wbar))) / L
 
 
+def delta_min_lognorm(r: float, d: float, mu: float, wbar: float, T: float) -> float:
+    """Lemma 2 with the log-norm bound: the first sampling interval from ``e0 = 0``,
+    ``delta_min = log1p(mu theta / w_bar) / mu`` with ``theta = (r - d) e^{-mu T}`` (limit
+    ``theta / w_bar`` at ``mu = 0``; ``inf`` when ``mu < 0`` and ``theta >= w_bar/|mu|``)
+    (Lemma 2, eq. (17); docs/bound-forms.md §3)."""
+    if wbar == 0:
+        return math.inf
+    return next_sample_interval_lognorm(0.0, threshold(r, d, mu, T), mu, wbar)
+
+
 def delta_min(form: BoundForm, *, r: float, d: float, L: float, wbar: float, T: float,
               eta: float, lam_max_P: float) -> float:
-    """``delta_min`` in the named reading (uncapped; callers use ``min(delta_min, T)``)."""
+    """``delta_min`` in the named reading (uncapped; callers use ``min(delta_min, T)``);
+    ``L`` is the form's growth constant (``mu`` for ``lognorm``)."""
     if form == "gronwall":
         return delta_min_gronwall(r, d, L, wbar, T)
     if form == "paper-linexp":
         return delta_min_linexp(r, d, L, wbar, T)
     if form == "paper-literal":
         return delta_min_paper(r, d, L, eta, lam_max_P, T)
+    if form == "lognorm":
+        return delta_min_lognorm(r, d, L, wbar, T)
     raise ValueError(f"unknown bound form {form!r}")

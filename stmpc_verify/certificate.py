@@ -169,10 +169,14 @@ def required_checks(bound: str = "gronwall") -> dict[str, Evidence]:
     required (several are vacuous or invalid, spec sec. 5 [ERROR]).
     """
     reading = {"gronwall": "gronwall", "paper-linexp": "linexp",
-               "paper-literal": "paper-literal"}[bound]
+               "paper-literal": "paper-literal", "lognorm": "lognorm"}[bound]
     W = Evidence.WORST_CASE
+    # the lognorm form (docs/bound-forms.md §1) uses mu, not L: mu must bound the log-norm
+    # (C1) on a set holding the segment between x and x_hat (C2)
+    growth = ({"lipschitz.mu": W, "lipschitz.segment": Evidence.SAMPLED}
+              if bound == "lognorm" else {"lipschitz.valid": W})
     return {
-        "lipschitz.valid": W,            # L used by the trigger is a Lipschitz constant
+        **growth,                        # L (or mu) used by the trigger bounds the growth
         "lipschitz.set": Evidence.SAMPLED,   # ... on a set containing the reachable errors
         f"lemma1.{reading}": W,          # the inter-sample bound in use is valid
         # the threshold the trigger runs with delivers step (20)

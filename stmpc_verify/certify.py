@@ -52,12 +52,14 @@ from .conditions import (
     h5_initial_feasibility,
     lipschitz_paper_value,
     lipschitz_validity,
+    lognorm_segment,
+    lognorm_validity,
     lyapunov_region,
     lyapunov_structural,
     operating_set_containment,
     reachable_radius,
 )
-from .design import Design, design_from_terminal, make_design, trigger_constant
+from .design import Design, design_from_terminal, make_design, trigger_constant, trigger_mu
 from .errors import ScenarioError, SolverError
 from .problem import Problem, build
 from .scenario import Scenario, load_scenario
@@ -190,6 +192,13 @@ def _lipschitz(problem: Problem, term: Any, seed: int, data: StageData
     data.checks.append(lipschitz_validity(L=L, source=source, sampled_max=smp.value,
                                           sound=snd.value, samples=smp.samples,
                                           seed=smp.seed))
+    if sc.trigger.bound == "lognorm":
+        msmp, msnd = rep.get("mu", "sampled", "set"), rep.get("mu", "sound", "set")
+        mu, _ev, mu_src = trigger_mu(problem, term.P, term.frame, seed=seed)
+        lip["used_mu"] = {"value": mu, "source": mu_src, "evidence": _ev}
+        data.checks.append(lognorm_validity(mu=mu, source=mu_src, sampled_max=msmp.value,
+                                            sound=msnd.value, samples=msmp.samples,
+                                            seed=msmp.seed))
     if sc.lipschitz.paper_value is not None:
         data.checks.append(lipschitz_paper_value(l_f=float(sc.lipschitz.paper_value),
                                                  sampled_max=smp.value, sound=snd.value))
@@ -225,7 +234,8 @@ def _frame_constants(problem: Problem, design: Design) -> dict[str, Any]:
         B = design.frame_matrix(problem, xd) @ U
         wneed = max(wneed, math.sqrt(max(float(np.linalg.eigvalsh(B.T @ P @ B).max()), 0.0)))
     unit = make_design(problem, P, design.K, L=design.L, L_source=design.L_source,
-                       frame=design.frame, eta=1.0, r=design.r, d=design.d, bound=design.bound)
+                       frame=design.frame, eta=1.0, r=design.r, d=design.d, bound=design.bound,
+                       mu=design.mu, mu_evidence=design.mu_evidence, mu_source=design.mu_source)
     lamP = np.linalg.eigvalsh(P)
     lamQ = np.linalg.eigvalsh(problem.Q)
     return {"c_star": lo, "lam_max_QP": hi, "wneed_unit": wneed, "wbar_unit": unit.wbar,
@@ -511,7 +521,9 @@ def _closed_forms(problem: Problem, design: Design, fc: dict[str, Any], L_source
         lam_max_QP=fc["lam_max_QP"], wbar_unit=fc["wbar_unit"], wneed_unit=fc["wneed_unit"],
         bound=design.bound, lhs_taus=lhs.get("taus"), lhs=lhs.get("lhs"),
         lhs_samples=lhs.get("solved"), lhs_seed=lhs.get("seed"),
-        lhs_reason=lhs.get("reason", ""), delta_s=problem.scenario.trigger.sampling_period)
+        lhs_reason=lhs.get("reason", ""), delta_s=problem.scenario.trigger.sampling_period,
+        mu=design.mu, mu_label=design.mu_source,
+        mu_evidence=None if design.mu_evidence is None else Evidence(design.mu_evidence))
     checks = closed_form_checks(inp)
     if problem.scenario.trigger.threshold == "time-varying":
         checks = [_not_for_time_varying(c) for c in checks]
@@ -549,6 +561,8 @@ def inputs_from_data(d: dict[str, Any]) -> ClosedFormInputs:
     """Rebuild :class:`ClosedFormInputs` from a certificate's ``quantities``."""
     kw = dict(d)
     kw["L_evidence"] = Evidence(kw["L_evidence"])
+    if kw.get("mu_evidence") is not None:
+        kw["mu_evidence"] = Evidence(kw["mu_evidence"])
     for k in ("lhs_taus", "lhs"):
         if kw.get(k) is not None:
             kw[k] = np.asarray(kw[k], float)
@@ -589,8 +603,11 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
         term = _terminal(problem, data)
     with st.stage("lipschitz", "l2, L_P, mu: sampled, EVT, sound"):
         L, L_source, _rep = _lipschitz(problem, term, seed, data)
-    design = design_from_terminal(problem, term, L, L_source)
+    design = design_from_terminal(problem, term, L, L_source, seed=seed)
     data.checks.append(_set_containment(problem, design, _rep))
+    if design.bound == "lognorm":
+        data.checks.append(lognorm_segment(kind=_rep.operating_set["kind"],
+                                           set_check=data.checks[-1]))
     with st.stage("frame", "eigenvalue bounds along the reference"):
         fc = _frame_constants(problem, design)
     with st.stage("region", "Assumption 2 on X_r, structural check, H4"):
@@ -644,7 +661,7 @@ def _eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: Clos
     by = {c.id: c for c in data.checks}
     blockers = [cid for cid in req if cid not in ids and not (
         cid in by and by[cid].verdict == "holds" and by[cid].evidence.rank >= req[cid].rank)]
-    weak_L = inp.L_evidence.rank < Evidence.WORST_CASE.rank
+    weak_L = inp.growth_evidence.rank < Evidence.WORST_CASE.rank
     if weak_L:
         blockers.append("L evidence below worst-case-search (closed forms not certified)")
     finite = [v for v in [eta_cf, *per_check.values()] if v is not None and math.isfinite(v)]
@@ -663,7 +680,7 @@ def _eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: Clos
     data.quantities["delta_min_curve"] = {
         "eta": _rounded(etas, 8),
         **{k: _rounded([c[k] for c in curves], 6)
-           for k in ("paper-literal", "gronwall", "paper-linexp")}}
+           for k in curves[0]}}
     # (r, eta) map with d fixed
     d = design.d
     # r - d log-spaced around the design's r - d (d fixed), so the design sits inside the grid
@@ -685,7 +702,8 @@ def _eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: Clos
 def _with_r(problem: Problem, design: Design, r: float) -> Design:
     return make_design(problem, design.P, design.K, L=design.L, L_source=design.L_source,
                        frame=design.frame, eta=design.eta, r=r, d=design.d, bound=design.bound,
-                       label=design.label)
+                       label=design.label, mu=design.mu, mu_evidence=design.mu_evidence,
+                       mu_source=design.mu_source)
 
 
 def _quantities(problem: Problem, design: Design, inp: ClosedFormInputs,

@@ -48,6 +48,10 @@ class Design:
         Trigger bound form (``gronwall``, ``paper-literal``, ``paper-linexp``).
     label : str
         Human label (``"paper P"``, ``"sdp"``...).
+    mu, mu_evidence, mu_source : float or None, str or None, str
+        One-sided Lipschitz constant (``P``-log-norm of the frame-corrected Jacobian over the
+        operating set) for the ``lognorm`` form, its evidence level and its label
+        (docs/bound-forms.md §1).
     """
 
     P: np.ndarray
@@ -62,6 +66,19 @@ class Design:
     bound: str = "gronwall"
     label: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    mu: float | None = None
+    mu_evidence: str | None = None
+    mu_source: str = ""
+
+    def __post_init__(self) -> None:
+        if self.bound == "lognorm" and (self.mu is None or not math.isfinite(self.mu)):
+            raise ValueError("bound form 'lognorm' needs a finite mu (design.mu)")
+
+    @property
+    def growth(self) -> float:
+        """The constant the bound form grows with: ``mu`` for ``lognorm``, else ``L``
+        (docs/bound-forms.md §1)."""
+        return float(self.mu) if self.bound == "lognorm" else self.L  # type: ignore[arg-type]
 
     @property
     def alpha(self) -> float:
@@ -77,7 +94,7 @@ class Design:
         if self.bound == "paper-literal":
             return bounds.threshold_paper(self.r, self.d, self.eta, self.lam_max_P, self.L,
                                           self.T)
-        return bounds.threshold(self.r, self.d, self.L, self.T)
+        return bounds.threshold(self.r, self.d, self.growth, self.T)
 
     # T is stored in extra so the object stays plain data; set by make_design.
     @property
@@ -87,7 +104,7 @@ class Design:
     @property
     def delta_min(self) -> float:
         """Lemma 2 in the chosen reading (uncapped)."""
-        return bounds.delta_min(self.bound, r=self.r, d=self.d, L=self.L, wbar=self.wbar,
+        return bounds.delta_min(self.bound, r=self.r, d=self.d, L=self.growth, wbar=self.wbar,
                                 T=self.T, eta=self.eta, lam_max_P=self.lam_max_P)
 
     # -- maps ---------------------------------------------------------------------------------
@@ -122,7 +139,8 @@ class Design:
             "P": self.P.tolist(), "K": self.K.tolist(), "frame": self.frame, "r": self.r,
             "d": self.d, "alpha": self.alpha, "L": self.L, "L_source": self.L_source,
             "eta": self.eta, "wbar": self.wbar, "bound": self.bound, "label": self.label,
-            "T": self.T,
+            "T": self.T, "mu": self.mu, "mu_evidence": self.mu_evidence,
+            "mu_source": self.mu_source,
         }
 
     @classmethod
@@ -131,12 +149,17 @@ class Design:
                    frame=data["frame"], r=float(data["r"]), d=float(data["d"]),
                    L=float(data["L"]), L_source=str(data["L_source"]), eta=float(data["eta"]),
                    wbar=float(data["wbar"]), bound=str(data.get("bound", "gronwall")),
-                   label=str(data.get("label", "")), extra={"T": float(data["T"])})
+                   label=str(data.get("label", "")), extra={"T": float(data["T"])},
+                   mu=None if data.get("mu") is None else float(data["mu"]),
+                   mu_evidence=data.get("mu_evidence"),
+                   mu_source=str(data.get("mu_source", "")))
 
 
 def make_design(problem: Problem, P: np.ndarray, K: np.ndarray, *, L: float, L_source: str,
                 frame: str | None = None, eta: float | None = None, r: float | None = None,
-                d: float | None = None, bound: str | None = None, label: str = "") -> Design:
+                d: float | None = None, bound: str | None = None, label: str = "",
+                mu: float | None = None, mu_evidence: str | None = None,
+                mu_source: str = "") -> Design:
     """Assemble a :class:`Design` from terminal ingredients and a Lipschitz constant, filling
     the rest from the scenario (``w_bar`` per ``trigger.refined_wbar``)."""
     sc = problem.scenario
@@ -157,7 +180,7 @@ def make_design(problem: Problem, P: np.ndarray, K: np.ndarray, *, L: float, L_s
                   r=problem.r if r is None else r, d=problem.d if d is None else d,
                   L=float(L), L_source=L_source, eta=eta, wbar=wbar,
                   bound=sc.trigger.bound if bound is None else bound, label=label,
-                  extra={"T": problem.T})
+                  extra={"T": problem.T}, mu=mu, mu_evidence=mu_evidence, mu_source=mu_source)
 
 
 def trigger_constant(problem: Problem, P: np.ndarray, frame: str,
@@ -172,13 +195,37 @@ def trigger_constant(problem: Problem, P: np.ndarray, frame: str,
     return trigger_lipschitz(problem, P, frame, seed=seed)
 
 
-def design_from_terminal(problem: Problem, term: Any, L: float, L_source: str) -> Design:
+def trigger_mu(problem: Problem, P: np.ndarray, frame: str,
+               seed: int | None = None) -> tuple[float | None, str | None, str]:
+    """``(mu, evidence, label)`` for the ``lognorm`` bound form
+    (:func:`stmpc_verify.lipschitz.trigger_lognorm`); ``(None, None, "")`` for the other
+    forms.  ``lognorm`` with ``lipschitz.use = "paper"`` is bad input (the paper gives no
+    log-norm)."""
+    sc = problem.scenario
+    if sc.trigger.bound != "lognorm":
+        return None, None, ""
+    if sc.lipschitz.use == "paper":
+        from .errors import ScenarioError
+
+        raise ScenarioError("trigger.bound", "'lognorm' needs a computed mu; the paper gives "
+                            "none (set lipschitz.use = 'computed')")
+    from .lipschitz import trigger_lognorm
+
+    mu, label, ev = trigger_lognorm(problem, P, frame, seed=seed)
+    return mu, ev, label
+
+
+def design_from_terminal(problem: Problem, term: Any, L: float, L_source: str,
+                         seed: int | None = None) -> Design:
     """Assemble the design from terminal ingredients (``P``, ``K``, ``frame``, ``label`` and
     the engine's radius ``r``, or ``None`` for the scenario's) and the trigger constant:
-    ``d = alpha r`` with the scenario's ``alpha``."""
+    ``d = alpha r`` with the scenario's ``alpha``; ``mu`` for the ``lognorm`` form
+    (:func:`trigger_mu`)."""
     r = problem.r if getattr(term, "r", None) is None else float(term.r)
+    mu, mu_ev, mu_src = trigger_mu(problem, term.P, term.frame, seed=seed)
     return make_design(problem, term.P, term.K, L=L, L_source=L_source, frame=term.frame,
-                       r=r, d=problem.alpha * r, label=getattr(term, "label", ""))
+                       r=r, d=problem.alpha * r, label=getattr(term, "label", ""),
+                       mu=mu, mu_evidence=mu_ev, mu_source=mu_src)
 
 
 def design_from_scenario(problem: Problem) -> Design:

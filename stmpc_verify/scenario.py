@@ -196,7 +196,7 @@ class LipschitzSpec(_Strict):
 class TriggerSpec(_Strict):
     """Self-triggering rule (spec sec. 5.2, 8)."""
 
-    bound: Literal["gronwall", "paper-literal", "paper-linexp"] = "gronwall"
+    bound: Literal["gronwall", "paper-literal", "paper-linexp", "lognorm"] = "gronwall"
     sampling_period: float = Field(0.01, gt=0, description="sensor grid delta_s (s)")
     epsilon: float | None = Field(None, gt=0, description="termination epsilon_s; "
                                   "default min(delta_s, delta_min / 2)")

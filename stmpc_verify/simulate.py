@@ -106,7 +106,8 @@ def design_with_eta(problem: Problem, design: Design, eta: float) -> Design:
         return hit[2]
     new = make_design(problem, design.P, design.K, L=design.L, L_source=design.L_source,
                       frame=design.frame, eta=eta, r=design.r, d=design.d, bound=design.bound,
-                      label=design.label)
+                      label=design.label, mu=design.mu, mu_evidence=design.mu_evidence,
+                      mu_source=design.mu_source)
     new.extra.update({k: v for k, v in design.extra.items() if k != "T"})
     _ETA_DESIGNS[key] = (problem, design, new)  # keeps the keys alive: ids stay unique
     return new

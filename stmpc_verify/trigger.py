@@ -47,11 +47,13 @@ class TriggerConfig:
     Attributes
     ----------
     form : str
-        Bound form (``gronwall``, ``paper-literal``, ``paper-linexp``).
+        Bound form (``gronwall``, ``paper-literal``, ``paper-linexp``, ``lognorm``).
     theta : float
         Constant threshold (rule (14)) in the chosen reading.
     L, wbar, eta, lam_max_P : float
-        Lipschitz constant (P-norm), ``||n||_P`` bound, ``eta`` and ``lambda_max(P)``.
+        Growth constant of the bound form (the P-norm Lipschitz constant, or the log-norm
+        ``mu`` for ``lognorm``: ``design.growth``), ``||n||_P`` bound, ``eta`` and
+        ``lambda_max(P)``.
     r, d, T : float
         Terminal radius, terminal-constraint level, horizon.
     delta_s : float
@@ -123,7 +125,7 @@ def trigger_config(design: Design, *, delta_s: float, epsilon: float | None = No
     if tv and design.bound == "paper-literal":
         raise ScenarioError("trigger.threshold", "the time-varying threshold is defined for the "
                             "consistent forms only (gronwall, paper-linexp), not paper-literal")
-    return TriggerConfig(form=design.bound, theta=design.theta, L=design.L, wbar=design.wbar,
+    return TriggerConfig(form=design.bound, theta=design.theta, L=design.growth, wbar=design.wbar,
                          eta=design.eta, lam_max_P=design.lam_max_P, r=design.r, d=design.d,
                          T=design.T, delta_s=float(delta_s), T_steps=T_steps, epsilon=eps,
                          delta_min=dmin, time_varying=tv)
@@ -135,6 +137,8 @@ def _bound(cfg: TriggerConfig, e0: float, tau: float) -> float:
         return float(bounds.lemma1_bound_gronwall(e0, tau, cfg.L, cfg.wbar))
     if cfg.form == "paper-linexp":
         return float(bounds.lemma1_bound_linexp(e0, tau, cfg.L, cfg.wbar))
+    if cfg.form == "lognorm":
+        return float(bounds.lemma1_bound_lognorm(e0, tau, cfg.L, cfg.wbar))
     return float(bounds.lemma1_bound_paper(e0, tau, cfg.L, cfg.eta, cfg.lam_max_P))
 
 

@@ -42,11 +42,13 @@ from .feasibility import (
     h4_input_admissibility,
     h5_initial_feasibility,
 )
-from .lemma1 import lemma1_gronwall, lemma1_linexp, lemma1_paper_literal
-from .lemma2 import lemma2_gronwall, lemma2_linexp, lemma2_paper_literal
+from .lemma1 import lemma1_gronwall, lemma1_linexp, lemma1_lognorm, lemma1_paper_literal
+from .lemma2 import lemma2_gronwall, lemma2_linexp, lemma2_lognorm, lemma2_paper_literal
 from .lipschitz import (
     lipschitz_paper_value,
     lipschitz_validity,
+    lognorm_segment,
+    lognorm_validity,
     operating_set_containment,
     reachable_radius,
 )
@@ -55,7 +57,8 @@ from .theorem1 import theorem1_consistent, theorem1_LQ, theorem1_paper
 
 __all__ = [
     "ClosedFormInputs", "closed_form_checks", "delta_min_readings",
-    "lemma1_paper_literal", "lemma1_linexp", "lemma1_gronwall",
+    "lemma1_paper_literal", "lemma1_linexp", "lemma1_gronwall", "lemma1_lognorm",
+    "lemma2_lognorm", "lognorm_validity", "lognorm_segment",
     "rule14_paper", "rule14_consistent",
     "lemma2_paper_literal", "lemma2_gronwall", "lemma2_linexp",
     "assumption3_paper", "assumption3_consistent", "assumption3_sharp",
@@ -68,7 +71,8 @@ __all__ = [
 ]
 
 #: which Lemma-2 reading each trigger bound form uses
-READING = {"gronwall": "gronwall", "paper-linexp": "linexp", "paper-literal": "paper-literal"}
+READING = {"gronwall": "gronwall", "paper-linexp": "linexp", "paper-literal": "paper-literal",
+           "lognorm": "lognorm"}
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,28 @@ class ClosedFormInputs:
     lhs_reason: str = ""
     #: Sensor grid the trigger floors its instants to (0: continuous time).
     delta_s: float = 0.0
+    #: Log-norm ``mu`` of the ``lognorm`` form, its label and evidence (None: not computed).
+    mu: float | None = None
+    mu_label: str = ""
+    mu_evidence: Evidence | None = None
+
+    @property
+    def lognorm(self) -> bool:
+        return self.bound == "lognorm"
+
+    @property
+    def growth(self) -> float:
+        """The constant the bound form in use grows with (``mu`` for ``lognorm``, else ``L``;
+        docs/bound-forms.md §1)."""
+        return float(self.mu) if self.lognorm else self.L  # type: ignore[arg-type]
+
+    @property
+    def growth_evidence(self) -> Evidence:
+        return (self.mu_evidence or Evidence.SAMPLED) if self.lognorm else self.L_evidence
+
+    @property
+    def growth_label(self) -> str:
+        return f"mu: {self.mu_label}" if self.lognorm else self.L_label
 
     @property
     def alpha(self) -> float:
@@ -148,7 +174,7 @@ def trigger_grid(*, delta_min: float, T: float, delta_s: float, evidence: Eviden
 
 def delta_min_readings(inp: ClosedFormInputs) -> dict[str, float]:
     """``delta_min`` in every reading (uncapped), keyed like the certificate quantities."""
-    return {
+    out = {
         "paper-literal": float(lemma2_paper_literal(
             r=inp.r, d=inp.d, l_f=inp.L, eta=inp.eta, lam_max_P=inp.lam_max_P, T=inp.T,
             delta_consistent=0.0).data["delta_min"]),
@@ -157,6 +183,10 @@ def delta_min_readings(inp: ClosedFormInputs) -> dict[str, float]:
         "paper-linexp": float(lemma2_linexp(r=inp.r, d=inp.d, L=inp.L, wbar=inp.wbar,
                                             T=inp.T).data["delta_min"]),
     }
+    if inp.mu is not None:
+        out["lognorm"] = float(lemma2_lognorm(r=inp.r, d=inp.d, mu=inp.mu, wbar=inp.wbar,
+                                              T=inp.T).data["delta_min"])
+    return out
 
 
 def closed_form_checks(inp: ClosedFormInputs) -> list[Check]:
@@ -168,10 +198,12 @@ def closed_form_checks(inp: ClosedFormInputs) -> list[Check]:
     """
     ev, lab = inp.L_evidence, inp.L_label
     kw = dict(evidence=ev, L_label=lab)
+    # the checks of the trigger in use take its growth constant (mu for lognorm) and evidence
+    g = inp.growth
+    kwg = dict(evidence=inp.growth_evidence, L_label=inp.growth_label)
     dms = delta_min_readings(inp)
     dm_paper = dms["paper-literal"]
-    dm = {"gronwall": dms["gronwall"], "paper-linexp": dms["paper-linexp"],
-          "paper-literal": dm_paper}[inp.bound]
+    dm = dms[inp.bound]
     lam_qp = inp.lam_max_QP
     # The trigger floors its instants to the sensor grid and may terminate at t_k^1, so the
     # shortest inter-trigger time it guarantees is min(delta_min, T) floored to the grid; the
@@ -188,7 +220,7 @@ def closed_form_checks(inp: ClosedFormInputs) -> list[Check]:
                         wneed_unit=inp.wneed_unit, **kw),
         rule14_paper(r=inp.r, d=inp.d, eta=inp.eta, lam_max_P=inp.lam_max_P, L=inp.L,
                      T=inp.T, **kw),
-        rule14_consistent(r=inp.r, d=inp.d, L=inp.L, T=inp.T, **kw),
+        rule14_consistent(r=inp.r, d=inp.d, L=g, T=inp.T, **kwg),
         lemma2_paper_literal(r=inp.r, d=inp.d, l_f=inp.L, eta=inp.eta,
                              lam_max_P=inp.lam_max_P, T=inp.T,
                              delta_consistent=dms["gronwall"], **kw),
@@ -197,16 +229,23 @@ def closed_form_checks(inp: ClosedFormInputs) -> list[Check]:
         assumption3_paper(lam_min_Q=inp.lam_min_Q, lam_max_P=inp.lam_max_P, alpha=inp.alpha,
                           delta_min_paper=dm_paper, **kw),
         assumption3_consistent(lam_min_Q=inp.lam_min_Q, lam_max_P=inp.lam_max_P,
-                               alpha=inp.alpha, delta_min=dm_run, T=inp.T, **kw),
-        assumption3_sharp(c_star=inp.c_star, alpha=inp.alpha, delta_min=dm_run, T=inp.T, **kw),
+                               alpha=inp.alpha, delta_min=dm_run, T=inp.T, **kwg),
+        assumption3_sharp(c_star=inp.c_star, alpha=inp.alpha, delta_min=dm_run, T=inp.T,
+                          **kwg),
         h1_paper(delta_min_paper=dm_paper, alpha=inp.alpha, T=inp.T, **kw),
-        h1_consistent(delta_min=dm_run, alpha=inp.alpha, T=inp.T, **kw),
+        h1_consistent(delta_min=dm_run, alpha=inp.alpha, T=inp.T, **kwg),
         h2_paper(c=inp.c, delta_min_paper=dm_paper, alpha=inp.alpha, T=inp.T, **kw),
-        h2_consistent(c_star=inp.c_star, delta_min=dm_run, alpha=inp.alpha, T=inp.T, **kw),
+        h2_consistent(c_star=inp.c_star, delta_min=dm_run, alpha=inp.alpha, T=inp.T, **kwg),
         h3_paper(c=inp.c, r=inp.r, eta=inp.eta, lam_max_P=inp.lam_max_P),
         h3_consistent(c_star=inp.c_star, r=inp.r, wbar=inp.wbar),
-        trigger_grid(delta_min=dm, T=inp.T, delta_s=inp.delta_s, **kw),
+        trigger_grid(delta_min=dm, T=inp.T, delta_s=inp.delta_s, **kwg),
     ]
+    if inp.mu is not None:
+        mkw = dict(evidence=inp.mu_evidence or Evidence.SAMPLED, mu_label=inp.mu_label)
+        checks[3:3] = [lemma1_lognorm(mu=inp.mu, T=inp.T, wbar_unit=inp.wbar_unit,
+                                      wneed_unit=inp.wneed_unit, **mkw)]
+        checks.append(lemma2_lognorm(r=inp.r, d=inp.d, mu=inp.mu, wbar=inp.wbar, T=inp.T,
+                                     **mkw))
     nan = float("nan")
     LQ = theorem1_LQ(lam_max_QP=lam_qp, r=inp.r, d=inp.d, T=inp.T, delta=dl) \
         if dl > 0 else nan
@@ -219,7 +258,8 @@ def closed_form_checks(inp: ClosedFormInputs) -> list[Check]:
                                  delta_min_paper=dm_paper, T=inp.T, samples=inp.lhs_samples,
                                  seed=inp.lhs_seed, reason=reason))
     checks.append(theorem1_consistent(taus=taus, lhs=lhs, L_Q=LQ, lam_max_Q=inp.lam_max_Q,
-                                      lam_min_P=inp.lam_min_P, r=inp.r, d=inp.d, L=inp.L,
+                                      lam_min_P=inp.lam_min_P, r=inp.r, d=inp.d, L=g,
                                       delta_min=dm_run, T=inp.T, samples=inp.lhs_samples,
-                                      seed=inp.lhs_seed, reason=reason))
+                                      seed=inp.lhs_seed, reason=reason,
+                                      lognorm=inp.lognorm))
     return checks

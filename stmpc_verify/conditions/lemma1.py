@@ -88,3 +88,21 @@ def lemma1_gronwall(*, L: float, T: float, wbar_unit: float, wneed_unit: float,
         value=ratio, threshold=1.0, sense=">=", evidence=evidence, rtol=1e-9,
         method=closed_form_method(L_label),
         data={"wbar_unit": wbar_unit, "wneed_unit": wneed_unit, "L": L})
+
+
+def lemma1_lognorm(*, mu: float, T: float, wbar_unit: float, wneed_unit: float,
+                   evidence: Evidence = Evidence.ANALYTIC, mu_label: str = "") -> Check:
+    """Log-norm bound ``B_mu = e0 e^{mu tau} + w_bar (e^{mu tau} - 1)/mu`` (Lemma 1, eq. (16);
+    docs/bound-forms.md §1).  The comparison system of the class (log-norm ``mu``,
+    ``||n||_P <= w_n``) is ``de/dt = mu e + w_n``, envelope ``w_n (e^{mu tau} - 1)/mu``, so
+    ``D / E = w_bar / w_n`` for every ``tau`` and either sign of ``mu``."""
+    ratio = wbar_unit / wneed_unit if wneed_unit > 0 else math.inf
+    return make_check(
+        id="lemma1.lognorm", condition="lemma1", form="consistent",
+        title="Log-norm Lemma 1 bound is a valid inter-sample bound",
+        equation="Lemma 1, eq. (16)-(19); docs/bound-forms.md §1",
+        formula="[w_bar phi(mu, tau)] / [w_n phi(mu, tau)] = w_bar / w_n >= 1, "
+                "phi(mu, tau) = (e^{mu tau} - 1)/mu",
+        value=ratio, threshold=1.0, sense=">=", evidence=evidence, rtol=1e-9,
+        method=closed_form_method(mu_label).replace("L from", "mu from"),
+        data={"wbar_unit": wbar_unit, "wneed_unit": wneed_unit, "mu": mu})

@@ -62,3 +62,19 @@ def lemma2_linexp(*, r: float, d: float, L: float, wbar: float, T: float,
         value=dm, threshold=0.0, sense=">", evidence=evidence,
         method=closed_form_method(L_label),
         data={"capped": capped(dm, T), "delta_min": dm})
+
+
+def lemma2_lognorm(*, r: float, d: float, mu: float, wbar: float, T: float,
+                   evidence: Evidence = Evidence.ANALYTIC, mu_label: str = "") -> Check:
+    """Log-norm ``delta_min = log1p(mu theta / w_bar) / mu``, ``theta = (r - d) e^{-mu T}``
+    (Lemma 2, eq. (17); docs/bound-forms.md §3): the first sampling interval of the log-norm
+    rule, a lower bound on every inter-trigger time. Checked: ``delta_min > 0``."""
+    dm = bounds.delta_min_lognorm(r, d, mu, wbar, T) if r > d else 0.0
+    return make_check(
+        id="lemma2.lognorm", condition="lemma2", form="consistent",
+        title="delta_min (log-norm) is positive",
+        equation="Lemma 2, eq. (16)-(17); docs/bound-forms.md §3",
+        formula="delta_min = log1p(mu (r - d) e^{-mu T} / w_bar) / mu > 0",
+        value=dm, threshold=0.0, sense=">", evidence=evidence,
+        method=closed_form_method(mu_label).replace("L from", "mu from"),
+        data={"capped": capped(dm, T), "delta_min": dm, "mu": mu})

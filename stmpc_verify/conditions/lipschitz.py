@@ -126,3 +126,72 @@ def operating_set_containment(*, P: np.ndarray, frames: np.ndarray, rho: float,
                "nodes only (excursions between nodes not covered)",
         samples=len(times), note=note,
         data={"rho": rho, "initial_point_inside": x0_in})
+
+
+_EQ_MU = "Lemma 1 with a log-norm; docs/bound-forms.md §1"
+
+
+def lognorm_validity(*, mu: float | None, source: str, sampled_max: float | None,
+                     sound: float | None, samples: int | None = None,
+                     seed: int | None = None) -> Check:
+    """The ``mu`` of the ``lognorm`` form bounds the ``P``-log-norm of the frame-corrected
+    Jacobian on the operating set (docs/bound-forms.md §1, condition (C1)): ``mu >= sampled
+    maximum`` (necessary, else a definite failure), ``mu >= sound bound`` (sufficient)."""
+    title = "mu used by the trigger bounds the P-log-norm of the Jacobian on the operating set"
+    formula = "mu >= sup mu_P(A) (sound bound; sampled maximum is necessary)"
+    if mu is None or sampled_max is None:
+        return inconclusive_check(id="lipschitz.mu", condition="lipschitz", form="toolkit",
+                                  title=title, equation=_EQ_MU, formula=formula, sense=">=",
+                                  method="lipschitz report",
+                                  reason="no mu or no sampled log-norm estimate available")
+    if mu < sampled_max:
+        return make_check(id="lipschitz.mu", condition="lipschitz", form="toolkit",
+                          title=title, equation=_EQ_MU, formula="mu >= max sampled mu_P(A)",
+                          value=mu, threshold=sampled_max, sense=">=",
+                          evidence=Evidence.SAMPLED, method=f"mu from {source}",
+                          samples=samples, seed=seed,
+                          note="a sampled log-norm exceeds mu: mu is not a bound")
+    if sound is not None and mu >= sound - 1e-12 * max(1.0, abs(sound)):
+        return make_check(id="lipschitz.mu", condition="lipschitz", form="toolkit",
+                          title=title, equation=_EQ_MU, formula="mu >= sound upper bound",
+                          value=mu, threshold=sound, sense=">=", evidence=Evidence.SOUND,
+                          method=f"mu from {source}", samples=samples, seed=seed,
+                          rtol=1e-12, data={"sampled_max": sampled_max})
+    return make_check(id="lipschitz.mu", condition="lipschitz", form="toolkit", title=title,
+                      equation=_EQ_MU, formula="mu >= max sampled mu_P(A)", value=mu,
+                      threshold=sampled_max, sense=">=", evidence=Evidence.SAMPLED,
+                      method=f"mu from {source}", samples=samples, seed=seed,
+                      note=("" if sound is None else
+                            f"below the sound bound {sound:.4g}: validity only sampled"),
+                      data={"sound": sound})
+
+
+#: Operating-set kinds that are convex in ``x`` at every ``t`` (boxes).
+CONVEX_SET_KINDS = ("reference-box", "absolute-box")
+
+
+def lognorm_segment(*, kind: str, set_check: Check) -> Check:
+    """The log-norm bound integrates ``mu_P`` along the segment between ``x`` and ``x_hat``
+    (docs/bound-forms.md §1, condition (C2)): it holds when the set is convex in ``x`` at each
+    ``t`` and holds both end points.  The end points are covered by ``lipschitz.set``
+    (``set_check``); convexity by the set's kind.  Anything else is ``inconclusive``."""
+    title = "The segment between x and x_hat stays in the set on which mu was bounded"
+    formula = "operating set convex in x for each t, and lipschitz.set holds"
+    if kind not in CONVEX_SET_KINDS:
+        return inconclusive_check(id="lipschitz.segment", condition="lipschitz",
+                                  form="toolkit", title=title, equation=_EQ_MU,
+                                  formula=formula, sense="<=", method="set kind",
+                                  reason=f"operating set kind {kind!r} is not known to be "
+                                         "convex; the segment may leave it")
+    if set_check.verdict != "holds":
+        return inconclusive_check(id="lipschitz.segment", condition="lipschitz",
+                                  form="toolkit", title=title, equation=_EQ_MU,
+                                  formula=formula, sense="<=", method="lipschitz.set",
+                                  reason="the end points are not shown to lie in the set "
+                                         f"(lipschitz.set is {set_check.verdict})")
+    return make_check(id="lipschitz.segment", condition="lipschitz", form="toolkit",
+                      title=title, equation=_EQ_MU, formula=formula,
+                      value=set_check.value, threshold=1.0, sense="<=",
+                      evidence=set_check.evidence,
+                      method=f"{kind} is a box (convex); end points by lipschitz.set",
+                      data={"kind": kind})

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from .. import bounds
 from ..certificate import Check, Evidence, inconclusive_check, make_check
 from ._common import capped
 
@@ -25,6 +26,23 @@ def theorem1_LQ(*, lam_max_QP: float, r: float, d: float, T: float, delta: float
     (10) and ``||x_bar_e - x_hat_e||_P <= r - d``, and ``||x||_Q <= sqrt(lmax(P^-1 Q)) ||x||_P``.
     """
     return 2.0 * math.sqrt(lam_max_QP) * (d * T / delta + (r - d))
+
+
+def theorem1_drift(r: float, d: float, g: float, T: float, delta: float,
+                   lognorm: bool = False) -> float:
+    """Bound on ``int_{t_{k+1}}^{t_k + T} ||x_bar_e - x_hat_e||_P ds`` (Theorem 1, Delta2,
+    eq. (31)-(33)).
+
+    * default (spec sec. 5.6): ``((r-d)/L)(1 - e^{-L (T - delta)})`` (``L > 0``; it exceeds
+      the exact integral of ``theta e^{L tau}`` by the factor ``e^{L delta}``);
+    * ``lognorm`` (docs/bound-forms.md §4): the exact integral ``(r-d) e^{-g T}
+      (e^{g (T - delta)} - 1)/g = (r-d)(e^{-g delta} - e^{-g T})/g`` (limit ``(r-d)(T -
+      delta)`` at ``g = 0``), valid for either sign of ``g`` (the default form is not an
+      upper bound for ``g < 0``).
+    """
+    if lognorm:
+        return (r - d) * math.exp(-g * T) * float(bounds.phi(g, T - delta))
+    return (r - d) / g * (1.0 - math.exp(-g * (T - delta)))
 
 
 def _lhs(taus: np.ndarray, lhs: np.ndarray, delta: float) -> float:
@@ -60,12 +78,17 @@ def theorem1_paper(*, taus: np.ndarray | None, lhs: np.ndarray | None, L_Q: floa
 def theorem1_consistent(*, taus: np.ndarray | None, lhs: np.ndarray | None, L_Q: float,
                         lam_max_Q: float, lam_min_P: float, r: float, d: float, L: float,
                         delta_min: float, T: float, samples: int | None = None,
-                        seed: int | None = None, reason: str = "") -> Check:
+                        seed: int | None = None, reason: str = "",
+                        lognorm: bool = False) -> Check:
     """Consistent form (spec sec. 5.6): ``LHS > L_Q sqrt(lmax(Q)/lmin(P)) ((r-d)/L)
     (1 - e^{-L (T - min(delta_min, T))}) + (r^2 - d^2)`` (square root required; ``Delta3 <=
-    r^2 - d^2``)."""
+    r^2 - d^2``).  With ``lognorm`` ``L`` is ``mu`` and the drift term is
+    :func:`theorem1_drift` (docs/bound-forms.md §4)."""
     formula = ("int_0^delta ||x_hat_e||_Q^2 > L_Q sqrt(lmax(Q)/lmin(P)) ((r-d)/L) "
                "(1 - e^{-L (T - delta)}) + (r^2 - d^2),  delta = min(delta_min, T)")
+    if lognorm:
+        formula = ("int_0^delta ||x_hat_e||_Q^2 > L_Q sqrt(lmax(Q)/lmin(P)) (r-d) "
+                   "(e^{-mu delta} - e^{-mu T})/mu + (r^2 - d^2),  delta = min(delta_min, T)")
     title = "Theorem 1 cost decrease near X_r"
     if taus is None or lhs is None:
         return inconclusive_check(id="theorem1.consistent", condition="theorem1",
@@ -74,8 +97,8 @@ def theorem1_consistent(*, taus: np.ndarray | None, lhs: np.ndarray | None, L_Q:
                                   method="OCP predictions from the boundary of X_r",
                                   reason=reason or "no OCP predictions")
     dl = capped(delta_min, T)
-    rhs = (L_Q * math.sqrt(lam_max_Q / lam_min_P) * (r - d) / L
-           * (1.0 - math.exp(-L * (T - dl))) + (r * r - d * d))
+    rhs = (L_Q * math.sqrt(lam_max_Q / lam_min_P) * theorem1_drift(r, d, L, T, dl, lognorm)
+           + (r * r - d * d))
     val = _lhs(taus, lhs, dl)
     return make_check(id="theorem1.consistent", condition="theorem1", form="consistent",
                       title=title, equation=_EQ, formula=formula, value=val, threshold=rhs,

@@ -12,7 +12,8 @@ methods: ``sampled`` (seeded maximum: a lower estimate), ``evt`` (Wood-Zhang rev
 estimate, :mod:`.sampled`) and ``sound`` (an upper bound by interval branch and bound,
 :mod:`.sound`), both over the declared set and along the reference.
 
-Public API: :func:`lipschitz_constants` and :func:`trigger_lipschitz`.
+Public API: :func:`lipschitz_constants`, :func:`trigger_lipschitz` and
+:func:`trigger_lognorm` (the ``mu`` of the ``lognorm`` bound form, docs/bound-forms.md §1).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from .sets import FRAMES, matrix_function, operating_set
 from .sound import sound_bounds
 
 __all__ = ["Estimate", "LipschitzReport", "lipschitz_constants", "trigger_lipschitz",
+           "trigger_lognorm",
            "METHODS", "QUANTITIES"]
 
 METHODS = ("sampled", "evt", "sound")
@@ -398,4 +400,48 @@ def trigger_lipschitz(problem: Problem, P: np.ndarray, frame: str, *,
             out = (float(smp.value), f"sampled maximum, NOT a bound (sound unavailable: "  # type: ignore[arg-type]
                    f"{snd.note}; frame {frame})")
     _TRIGGER_CACHE[key] = out
+    return out
+
+
+_MU_CACHE: dict[tuple[str, str, bytes, int], tuple[float, str, str]] = {}
+
+
+def trigger_lognorm(problem: Problem, P: np.ndarray, frame: str, *,
+                    seed: int | None = None) -> tuple[float, str, str]:
+    """The one-sided Lipschitz constant ``mu`` the ``lognorm`` bound form uses: the sound
+    upper bound of ``sup mu_P(A)`` over the operating set (docs/bound-forms.md §1), else the
+    EVT estimate (good fit) or the sampled maximum, labelled as **not** a bound.
+
+    ``A`` is the frame-corrected Jacobian of :mod:`.sets`; the operating set is convex in
+    ``x`` at each ``t`` (a box), which the log-norm form of Lemma 1 needs for the segment
+    between ``x`` and ``x_hat`` (docs/bound-forms.md §1, condition (C2)).
+
+    Returns
+    -------
+    (float, str, str)
+        ``mu``, its label and its evidence level (``"sound"`` or ``"sampled"``).
+    """
+    _check_frame(frame)
+    wt = weighting(P, problem.model.nx)
+    seed = problem.scenario.seed if seed is None else int(seed)
+    key = (problem.scenario.sha256(), frame, np.ascontiguousarray(wt.P).tobytes(), seed)
+    hit = _MU_CACHE.get(key)
+    if hit is not None:
+        return hit
+    rep = lipschitz_constants(problem, wt.P, frame, seed=seed)
+    snd = rep.get("mu", "sound", "set")
+    smp = rep.get("mu", "sampled", "set")
+    if snd.value is not None:
+        out = (float(snd.value), f"sound mu (interval branch and bound over the "
+               f"{rep.operating_set['kind']}, frame {frame}; sampled lower value "
+               f"{smp.value:.4g})", "sound")
+    else:
+        evt = rep.get("mu", "evt", "set")
+        if evt.value is not None and evt.diagnostics.get("fit_ok"):
+            out = (float(evt.value), f"evt estimate of mu, NOT a bound (sound unavailable: "
+                   f"{snd.note}; frame {frame})", "sampled")
+        else:
+            out = (float(smp.value), f"sampled maximum of mu, NOT a bound (sound "  # type: ignore[arg-type]
+                   f"unavailable: {snd.note}; frame {frame})", "sampled")
+    _MU_CACHE[key] = out
     return out

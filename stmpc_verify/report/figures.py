@@ -93,8 +93,11 @@ def fig_delta_min(cert: Certificate) -> bytes | None:
     ax = fig.add_subplot()
     styles = {"gronwall": ("Gronwall (consistent)", "-"),
               "paper-linexp": ("linear-exp (consistent)", "--"),
-              "paper-literal": ("paper-literal (printed, eta^2)", ":")}
+              "paper-literal": ("paper-literal (printed, eta^2)", ":"),
+              "lognorm": ("log-norm mu (consistent)", "-.")}
     for k, (lab, ls) in styles.items():
+        if k not in c:
+            continue
         y = np.array([np.nan if v is None else v for v in c[k]], float)
         ax.loglog(eta, y, ls, label=lab, lw=1.8)
     T, alpha = q["T"], q["alpha"]
