@@ -645,11 +645,21 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
                          "terminal": sc.terminal.model_dump(mode="json"),
                          "lipschitz": sc.lipschitz.model_dump(mode="json"),
                          "trigger": sc.trigger.model_dump(mode="json"),
+                         "sdp": _sdp_settings(term),
                          "theorem1_samples": THEOREM1_SAMPLES,
                          "required": {k: v.value for k, v in
                                       required_checks(design.bound).items()}},
         seed=seed, timings={**st.timings, "total": sum(st.timings.values())},
         quantities=q, checks=data.checks, notes=data.notes)
+
+
+def _sdp_settings(term: Any) -> dict[str, Any] | None:
+    """Which SDP solver solved the terminal LMI, and every attempt (None: no SDP)."""
+    sdp = (getattr(term, "info", None) or {}).get("sdp")
+    if not sdp:
+        return None
+    return {"solved_by": sdp.get("solved_by", sdp.get("solver")), "status": sdp.get("status"),
+            "attempts": sdp.get("attempts", [])}
 
 
 def _eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: ClosedFormInputs,

@@ -194,7 +194,7 @@ def compute_terminal(problem: Problem) -> TerminalResult:
                               "the linearised decrease fails between the SDP samples "
                               f"(max block eigenvalue {dense['max_block_eig']:.3g}); raise "
                               "terminal.reference_samples")
-        label = f"SDP common Lyapunov ({ts.objective}, {ts.sdp_solver})"
+        label = f"SDP common Lyapunov ({ts.objective}, {res.solver})"
     tic = time.perf_counter()
     region = terminal_region(problem, P, K, frame)
     timings["region"] = time.perf_counter() - tic

@@ -189,11 +189,53 @@ def _solve(prob: cp.Problem, solver: str) -> tuple[str, dict]:
     return str(prob.status), info
 
 
+#: Solver order of the fallback: the requested solver first, then the others.
+SOLVERS = ("CLARABEL", "SCS")
+
+
 def solve_common_lyapunov(As: list, Bs: list, Qs: list, R: np.ndarray, u_d: np.ndarray,
                           u_lb: np.ndarray, u_ub: np.ndarray, *, objective: str = "max-region",
                           solver: str = "CLARABEL", decay_max: float = 10.0,
-                          decay_steps: int = 8, cost_margin: float = COST_MARGIN) -> SDPResult:
-    """Solve the common-Lyapunov LMI (module docstring) and re-check the answer.
+                          decay_steps: int = 8, cost_margin: float = COST_MARGIN,
+                          fallback: bool = True) -> SDPResult:
+    """Solve the common-Lyapunov LMI in scaled units with ``solver``; if it fails (a
+    ``solver_error``, a status other than optimal, or an answer that fails the numpy
+    re-check) and ``fallback`` is true, the other solver of :data:`SOLVERS` is tried on the
+    same scaled problem.  ``SDPResult.solver`` names the solver whose answer passed the
+    re-check; ``info["attempts"]`` records every attempt with its status or error.
+
+    Raises
+    ------
+    SolverError
+        Every solver failed (the message lists each attempt).
+    ScenarioError
+        Unknown objective/solver, or a feed-forward that touches an input bound.
+    """
+    if solver not in SOLVERS:
+        raise ScenarioError("terminal.sdp_solver", f"unknown solver {solver!r}")
+    order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
+    attempts: list[dict[str, Any]] = []
+    for sv in order:
+        try:
+            res = _solve_common_lyapunov(As, Bs, Qs, R, u_d, u_lb, u_ub, objective=objective,
+                                         solver=sv, decay_max=decay_max,
+                                         decay_steps=decay_steps, cost_margin=cost_margin)
+        except SolverError as exc:
+            attempts.append({"solver": sv, "ok": False, "error": str(exc)})
+            continue
+        attempts.append({"solver": sv, "ok": True, "status": res.status})
+        res.info["attempts"] = attempts
+        res.info["solved_by"] = sv
+        return res
+    raise SolverError(solver.lower(), "all-solvers-failed",
+                      "; ".join(f"{a['solver']}: {a['error']}" for a in attempts))
+
+
+def _solve_common_lyapunov(As: list, Bs: list, Qs: list, R: np.ndarray, u_d: np.ndarray,
+                           u_lb: np.ndarray, u_ub: np.ndarray, *, objective: str = "max-region",
+                           solver: str = "CLARABEL", decay_max: float = 10.0,
+                           decay_steps: int = 8, cost_margin: float = COST_MARGIN) -> SDPResult:
+    """Solve the common-Lyapunov LMI (module docstring) with one solver and re-check it.
 
     Parameters
     ----------
