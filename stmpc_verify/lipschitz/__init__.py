@@ -201,7 +201,8 @@ def lipschitz_constants(problem: Problem, P: np.ndarray, frame: str = "inertial"
         Sampling seed (default ``problem.scenario.seed``), recorded in every estimate.
     samples, subdivisions, max_boxes : int, optional
         Overrides of ``lipschitz.samples``, ``lipschitz.subdivisions`` and the sound budget
-        (:data:`MAX_BOXES_SET`; along the reference :data:`MAX_BOXES_REFERENCE`).
+        (``lipschitz.sound_boxes`` or :data:`MAX_BOXES_SET`; along the reference
+        :data:`MAX_BOXES_REFERENCE`).
     rtol : float
         Tightness at which the sound refinement stops.
 
@@ -297,8 +298,9 @@ def _compute(problem: Problem, wt, frame: str, methods: tuple[str, ...], seed: i
         except ValueError as exc:
             contract_error = str(exc)
         for scope, along in (("set", False), ("reference", True)):
+            default = lp.sound_boxes or MAX_BOXES_SET
             budget = (max_boxes if max_boxes is not None else
-                      (MAX_BOXES_SET if not along else MAX_BOXES_REFERENCE))
+                      (default if not along else MAX_BOXES_REFERENCE))
             est = _sound_estimates(problem, mf, oset, wt, along, scope, sample_sets[scope],
                                    subdiv, budget, rtol, contract_error)
             estimates += est
