@@ -31,6 +31,8 @@ BoundForm = Literal["gronwall", "paper-literal", "paper-linexp", "lognorm"]
 BOUND_FORMS: tuple[str, ...] = ("gronwall", "paper-literal", "paper-linexp", "lognorm")
 #: Forms whose growth constant may be zero or negative (a log-norm, docs/bound-forms.md §1).
 SIGNED_FORMS: tuple[str, ...] = ("lognorm",)
+#: Bound forms whose growth constant is the log-norm ``mu`` instead of ``L`` (Design.growth).
+LOGNORM_FORMS: tuple[str, ...] = ("lognorm",)
 #: |g tau| below which :func:`phi` uses its series (relative error < 1e-16).
 _PHI_SERIES = 1e-8
 

@@ -21,12 +21,14 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..design import ConstantEvidence
 from ..errors import ScenarioError
 from ..interval import UnsupportedOperationError
+from ..io import to_jsonable
 from ..problem import Problem
 from .norms import QUANTITIES, point_values, weighting
 from .sampled import draw_samples, evt_estimate
@@ -157,20 +159,7 @@ class LipschitzReport:
 
 
 def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.bool_ | bool):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.floating | float):
-        v = float(x)
-        return v if np.isfinite(v) else (None if np.isnan(v) else ("inf" if v > 0 else "-inf"))
-    return x
+    return to_jsonable(x, nonfinite="string", str_keys=True)
 
 
 def _check_frame(frame: str) -> None:
@@ -358,92 +347,109 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
 
 
 # -- the constant the trigger uses -------------------------------------------------------
+class TriggerConstant(NamedTuple):
+    """The trigger's Lipschitz constant: value, what backs it, and a readable label."""
 
-_TRIGGER_CACHE: dict[tuple[str, str, bytes, int], tuple[float, str]] = {}
+    value: float
+    evidence: ConstantEvidence
+    label: str
 
 
 def trigger_lipschitz(problem: Problem, P: np.ndarray, frame: str, *,
-                      seed: int | None = None) -> tuple[float, str]:
+                      seed: int | None = None) -> TriggerConstant:
     """The ``P``-norm Lipschitz constant ``L_P`` the trigger should use, and its label.
 
     The sound upper bound over the operating set (spec sec. 5.1: ``L = L_P``) when it can be
     had; otherwise the extreme-value estimate when its fit is good, else the sampled maximum
-    -- the label then says that it is **not** a bound.  Cached per process by scenario hash,
-    ``P``, frame and seed (default ``problem.scenario.seed``); pass the same ``seed`` as to
-    :func:`lipschitz_constants` to share its computation.
+    -- the label then says that it is **not** a bound.  Computed by
+    :func:`lipschitz_constants` (cached per process on the scenario hash, ``P``, frame and
+    seed, default ``problem.scenario.seed``) and :func:`trigger_constant_from_report`.
 
     Returns
     -------
-    (float, str)
-        ``L_P`` and a label such as ``"sound (interval B&B over reference-box, 1234 boxes)"``.
+    TriggerConstant
+        ``L_P``, its :class:`~stmpc_verify.design.ConstantEvidence`, and a label such as
+        ``"sound (interval B&B over reference-box, 1234 boxes)"``.
     """
     _check_frame(frame)
     wt = weighting(P, problem.model.nx)
     seed = problem.scenario.seed if seed is None else int(seed)
-    key = (problem.scenario.sha256(), frame, np.ascontiguousarray(wt.P).tobytes(), seed)
-    hit = _TRIGGER_CACHE.get(key)
-    if hit is not None:
-        return hit
-    rep = lipschitz_constants(problem, wt.P, frame, seed=seed)
+    return trigger_constant_from_report(lipschitz_constants(problem, wt.P, frame, seed=seed),
+                                        frame)
+
+
+def trigger_constant_from_report(rep: LipschitzReport, frame: str) -> TriggerConstant:
+    """The trigger's ``L_P`` from a computed :class:`LipschitzReport`: the sound bound over the
+    operating set when there is one, else the extreme-value estimate when its fit is good, else
+    the sampled maximum (the last two labelled as **not** bounds).
+
+    Parameters
+    ----------
+    rep : LipschitzReport
+        From :func:`lipschitz_constants`.
+    frame : str
+        The frame the report was computed in (for the label).
+
+    Returns
+    -------
+    TriggerConstant
+    """
     snd = rep.get("LP", "sound", "set")
     if snd.value is not None:
         d = snd.diagnostics
         smp = rep.value("LP", "sampled", "set")
-        out = (float(snd.value), f"sound (interval branch and bound over the "
-               f"{rep.operating_set['kind']}, {d['boxes_evaluated']} boxes, frame {frame}; "
-               f"sampled lower value {smp:.4g})")
-    else:
-        evt = rep.get("LP", "evt", "set")
-        smp = rep.get("LP", "sampled", "set")
-        if evt.value is not None and evt.diagnostics.get("fit_ok"):
-            out = (float(evt.value), f"evt estimate, NOT a bound (sound unavailable: "
-                   f"{snd.note}; frame {frame})")
-        else:
-            out = (float(smp.value), f"sampled maximum, NOT a bound (sound unavailable: "  # type: ignore[arg-type]
-                   f"{snd.note}; frame {frame})")
-    _TRIGGER_CACHE[key] = out
-    return out
-
-
-_MU_CACHE: dict[tuple[str, str, bytes, int], tuple[float, str, str]] = {}
+        return TriggerConstant(
+            float(snd.value), ConstantEvidence.SOUND,
+            f"sound (interval branch and bound over the {rep.operating_set['kind']}, "
+            f"{d['boxes_evaluated']} boxes, frame {frame}; sampled lower value {smp:.4g})")
+    evt = rep.get("LP", "evt", "set")
+    smp = rep.get("LP", "sampled", "set")
+    if evt.value is not None and evt.diagnostics.get("fit_ok"):
+        return TriggerConstant(float(evt.value), ConstantEvidence.EXTREME_VALUE,
+                               f"evt estimate, NOT a bound (sound unavailable: "
+                               f"{snd.note}; frame {frame})")
+    return TriggerConstant(float(smp.value), ConstantEvidence.SAMPLED,  # type: ignore[arg-type]
+                           f"sampled maximum, NOT a bound (sound unavailable: "
+                           f"{snd.note}; frame {frame})")
 
 
 def trigger_lognorm(problem: Problem, P: np.ndarray, frame: str, *,
-                    seed: int | None = None) -> tuple[float, str, str]:
+                    seed: int | None = None) -> TriggerConstant:
     """The one-sided Lipschitz constant ``mu`` the ``lognorm`` bound form uses: the sound
-    upper bound of ``sup mu_P(A)`` over the operating set (docs/bound-forms.md §1), else the
-    EVT estimate (good fit) or the sampled maximum, labelled as **not** a bound.
+    upper bound of ``sup mu_P(A)`` over the operating set (docs/bound-forms.md §1, (C1)), else
+    the EVT estimate (good fit) or the sampled maximum, labelled as **not** a bound.
 
-    ``A`` is the frame-corrected Jacobian of :mod:`.sets`; the operating set is convex in
-    ``x`` at each ``t`` (a box), which the log-norm form of Lemma 1 needs for the segment
-    between ``x`` and ``x_hat`` (docs/bound-forms.md §1, condition (C2)).
+    ``A`` is the frame-corrected Jacobian of :mod:`.sets`; the operating set is a box, convex
+    in ``x`` at each ``t``, which the log-norm form of Lemma 1 needs for the segment between
+    ``x`` and ``x_hat`` (docs/bound-forms.md §1, (C2)).  Cached with
+    :func:`lipschitz_constants`.
 
     Returns
     -------
-    (float, str, str)
-        ``mu``, its label and its evidence level (``"sound"`` or ``"sampled"``).
+    TriggerConstant
+        ``mu`` (either sign), its evidence and its label.
     """
     _check_frame(frame)
     wt = weighting(P, problem.model.nx)
     seed = problem.scenario.seed if seed is None else int(seed)
-    key = (problem.scenario.sha256(), frame, np.ascontiguousarray(wt.P).tobytes(), seed)
-    hit = _MU_CACHE.get(key)
-    if hit is not None:
-        return hit
-    rep = lipschitz_constants(problem, wt.P, frame, seed=seed)
+    return lognorm_from_report(lipschitz_constants(problem, wt.P, frame, seed=seed), frame)
+
+
+def lognorm_from_report(rep: LipschitzReport, frame: str) -> TriggerConstant:
+    """``mu`` for the ``lognorm`` form from a computed report (see :func:`trigger_lognorm`)."""
     snd = rep.get("mu", "sound", "set")
     smp = rep.get("mu", "sampled", "set")
     if snd.value is not None:
-        out = (float(snd.value), f"sound mu (interval branch and bound over the "
-               f"{rep.operating_set['kind']}, frame {frame}; sampled lower value "
-               f"{smp.value:.4g})", "sound")
-    else:
-        evt = rep.get("mu", "evt", "set")
-        if evt.value is not None and evt.diagnostics.get("fit_ok"):
-            out = (float(evt.value), f"evt estimate of mu, NOT a bound (sound unavailable: "
-                   f"{snd.note}; frame {frame})", "sampled")
-        else:
-            out = (float(smp.value), f"sampled maximum of mu, NOT a bound (sound "  # type: ignore[arg-type]
-                   f"unavailable: {snd.note}; frame {frame})", "sampled")
-    _MU_CACHE[key] = out
-    return out
+        return TriggerConstant(
+            float(snd.value), ConstantEvidence.SOUND,
+            f"sound mu (interval branch and bound over the {rep.operating_set['kind']}, "
+            f"{snd.diagnostics.get('boxes_evaluated')} boxes, frame {frame}; sampled lower "
+            f"value {smp.value:.4g})")
+    evt = rep.get("mu", "evt", "set")
+    if evt.value is not None and evt.diagnostics.get("fit_ok"):
+        return TriggerConstant(float(evt.value), ConstantEvidence.EXTREME_VALUE,
+                               f"evt estimate of mu, NOT a bound (sound unavailable: "
+                               f"{snd.note}; frame {frame})")
+    return TriggerConstant(float(smp.value), ConstantEvidence.SAMPLED,  # type: ignore[arg-type]
+                           f"sampled maximum of mu, NOT a bound (sound unavailable: "
+                           f"{snd.note}; frame {frame})")

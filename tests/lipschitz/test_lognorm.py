@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from stmpc_verify import ScenarioError, build
-from stmpc_verify.design import Design, design_from_scenario, trigger_mu
+from stmpc_verify.design import Design
 from stmpc_verify.lipschitz import trigger_lognorm
+from stmpc_verify.offline.design import design_from_scenario, trigger_mu
 from stmpc_verify.scenario import scenario_from_data
 from stmpc_verify.trigger import sample_instants, trigger_config
 
@@ -22,7 +23,7 @@ def _problem(bound: str = "lognorm", use: str = "computed"):
     a11, a12, a21, a22 = A_NORMAL
     data = {
         "schema": "stmpc-verify/scenario/1", "name": "toy-lognorm", "x0": [0.0, 0.0],
-        "model": {"factory": "tests.test_lipschitz:linear2",
+        "model": {"factory": "tests.lipschitz.test_lipschitz:linear2",
                   "params": {"a11": a11, "a12": a12, "a21": a21, "a22": a22}},
         "trajectory": {"kind": "line", "params": {"vx": 0.5, "vy": 0.2}},
         "weights": {"Q": [1.0, 1.0], "R": [1.0, 1.0], "P": [1.0, 1.0]},
@@ -43,7 +44,7 @@ def problem():
 
 
 def test_sound_mu_of_normal_linear_system_is_minus_a(problem) -> None:
-    mu, label, ev = trigger_lognorm(problem, np.eye(2), "inertial")
+    mu, ev, label = trigger_lognorm(problem, np.eye(2), "inertial")
     assert ev == "sound" and "sound" in label
     assert -1.0 <= mu <= -1.0 + 1e-6          # exact: lambda_max((A + A^T)/2) = -a
     # the P-norm Lipschitz constant of the same system is ||A|| = sqrt(17)
@@ -55,9 +56,11 @@ def test_sound_mu_of_normal_linear_system_is_minus_a(problem) -> None:
 def test_lognorm_needs_computed_mu() -> None:
     with pytest.raises(ScenarioError, match="trigger.bound"):
         trigger_mu(_problem(use="paper"), np.eye(2), "inertial")
+    bare = Design(P=np.eye(2), K=np.zeros((2, 2)), frame="inertial", r=0.5, d=0.45, T=0.5,
+                  L=1.0, L_evidence="sound", L_source="x", eta=0.1, wbar_gain=1.0,
+                  bound="lognorm")
     with pytest.raises(ValueError, match="mu"):
-        Design(P=np.eye(2), K=np.zeros((2, 2)), frame="inertial", r=0.5, d=0.45, L=1.0,
-               L_source="x", eta=0.1, wbar=0.1, bound="lognorm", extra={"T": 0.5})
+        _ = bare.theta
 
 
 def test_design_data_roundtrip_keeps_mu(problem) -> None:
@@ -109,9 +112,7 @@ def test_trigger_with_too_small_mu_samples_too_late(problem) -> None:
     """Broken variant: the same design with mu below the true log-norm samples after the
     worst-case error has passed its threshold."""
     d = design_from_scenario(problem)
-    bad = Design(P=d.P, K=d.K, frame=d.frame, r=d.r, d=d.d, L=d.L, L_source=d.L_source,
-                 eta=d.eta, wbar=d.wbar, bound="lognorm", extra=dict(d.extra),
-                 mu=d.mu - 1.0)
+    bad = d.replace(mu=d.mu - 1.0)
     cfg = trigger_config(bad, delta_s=1e-3)
     first = sample_instants(cfg, np.zeros(1))[0]
     assert first.kind == "sample"
