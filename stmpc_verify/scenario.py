@@ -133,7 +133,14 @@ class TerminalSpec(_Strict):
     r: float | None = Field(None, gt=0)
     alpha: float | None = Field(None, gt=0, lt=1)
     d: float | None = Field(None, gt=0)
-    design: Literal["given", "lqr", "lqr-scheduled", "sdp"] = "sdp"
+    design: Literal["given", "lqr", "lqr-scheduled", "sdp", "chen-allgower"] = "sdp"
+    kappa_shift: float | None = Field(None, gt=0, description="chen-allgower: the shift k of "
+                                      "(A_K + k I)^T P + P (A_K + k I) = -(Q + K^T R K); "
+                                      "default half of -max Re lambda(A_K)")
+    radius_rule: Literal["safety", "bisection"] = Field(
+        "safety", description="design radius from the worst-case-search radius: 0.9 x it, "
+        "then halving (safety) or geometric bisection to 1 % (bisection), each trial "
+        "re-checked at the worst-case-search level with independent seeds")
     frame: Literal["inertial", "reference"] = "reference"
     objective: Literal["decay", "min-lambda-max", "max-region"] = "max-region"
     sdp_solver: Literal["CLARABEL", "SCS"] = "CLARABEL"

@@ -76,6 +76,10 @@ RECHECK_SHRINK = 0.5
 RECHECK_MAX_TRIALS = 12
 #: Geometric bisections between the confirmed and the last failed radius.
 RECHECK_BISECTIONS = 3
+#: With ``terminal.radius_rule = "bisection"``: at most this many bisections, stopping when
+#: the failed and the confirmed radius are within :data:`RADIUS_RTOL`.
+RECHECK_BISECTIONS_FINE = 10
+RADIUS_RTOL = 0.01
 #: Extra entropy word that makes the re-check seeds independent of the search seed (and of
 #: the seeds the certificate spawns from the scenario seed).
 _RECHECK_ENTROPY = 0xA2A2
@@ -160,6 +164,20 @@ def compute_terminal(problem: Problem) -> TerminalResult:
         P = (1.0 + COST_MARGIN) * Pr
         info["lqr"] = {**linfo, "cost_margin": COST_MARGIN}
         label = "LQR (average linearisation)"
+        timings["lqr"] = time.perf_counter() - tic
+    elif ts.design == "chen-allgower":
+        tref = system.times(n_ref)
+        As, Bs, Qs = linearizations(system, tref)
+        A, B, Q = np.mean(As, axis=0), np.mean(Bs, axis=0), np.mean(Qs, axis=0)
+        Q = 0.5 * (Q + Q.T)
+        kappa = ts.kappa_shift
+        if kappa is None:
+            K0, _ = lqr_gain(A, B, Q, system.R)
+            kappa = -0.5 * float(np.max(np.linalg.eigvals(A - B @ K0).real))
+        K, P = chen_allgower_P(A, B, Q, system.R, kappa)
+        info["chen_allgower"] = {"kappa": kappa, "point": "average linearisation",
+                                 "samples": int(tref.size)}
+        label = f"Chen-Allgower (kappa = {kappa:.4g}, average linearisation)"
         timings["lqr"] = time.perf_counter() - tic
     elif ts.design == "lqr-scheduled":
         sch = lqr_schedule(system, n_ref)
@@ -269,6 +287,10 @@ def robust_radius(problem: Problem, P: np.ndarray, K: np.ndarray, frame: str,
     ``r = 0``), followed by ``RECHECK_BISECTIONS`` geometric bisections towards the last failed
     radius. A radius the re-check does not confirm is never returned.
 
+    With ``terminal.radius_rule = "bisection"`` the first trial is ``r_search`` itself and the
+    geometric bisection runs until the confirmed and the failed radius are within
+    ``RADIUS_RTOL`` (at most ``RECHECK_BISECTIONS_FINE`` steps) instead of a fixed 0.9 factor.
+
     Returns
     -------
     (float, dict)
@@ -291,7 +313,8 @@ def robust_radius(problem: Problem, P: np.ndarray, K: np.ndarray, frame: str,
         trials.append({"r": r, "max_value": worst, "holds": ok})
         return ok
 
-    accepted, bad = 0.0, RADIUS_SAFETY * float(r_search)
+    bisection = sc.terminal.radius_rule == "bisection"
+    accepted, bad = 0.0, (1.0 if bisection else RADIUS_SAFETY) * float(r_search)
     if confirmed(bad):
         accepted = bad
     else:
@@ -303,13 +326,16 @@ def robust_radius(problem: Problem, P: np.ndarray, K: np.ndarray, frame: str,
                 break
             bad = r
         if accepted > 0:   # geometric bisection between the confirmed and the failed radius
-            for _ in range(RECHECK_BISECTIONS):
+            for _ in range(RECHECK_BISECTIONS_FINE if bisection else RECHECK_BISECTIONS):
+                if bisection and bad / accepted < 1 + RADIUS_RTOL:
+                    break
                 mid = (accepted * bad) ** 0.5
                 if confirmed(mid):
                     accepted = mid
                 else:
                     bad = mid
-    rec = {"r_search": float(r_search), "r": accepted, "factor": RADIUS_SAFETY,
+    rec = {"r_search": float(r_search), "r": accepted,
+           "factor": 1.0 if bisection else RADIUS_SAFETY, "radius_rule": sc.terminal.radius_rule,
            "seeds": seeds, "starts": starts, "trials": trials,
            "rule": "RADIUS_SAFETY * r_search if the re-check confirms it; else halve until it "
                    "does, then RECHECK_BISECTIONS geometric bisections towards the last "
