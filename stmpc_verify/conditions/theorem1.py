@@ -33,7 +33,7 @@ def theorem1_drift(r: float, d: float, g: float, T: float, delta: float,
     """Bound on ``int_{t_{k+1}}^{t_k + T} ||x_bar_e - x_hat_e||_P ds`` (Theorem 1, Delta2,
     eq. (31)-(33)).
 
-    * default (spec sec. 5.6): ``((r-d)/L)(1 - e^{-L (T - delta)})`` (``L > 0``; it exceeds
+    * default (docs/math.md §5.6): ``((r-d)/L)(1 - e^{-L (T - delta)})`` (``L > 0``; it exceeds
       the exact integral of ``theta e^{L tau}`` by the factor ``e^{L delta}``);
     * ``lognorm`` (docs/bound-forms.md §4): the exact integral ``(r-d) e^{-g T}
       (e^{g (T - delta)} - 1)/g = (r-d)(e^{-g delta} - e^{-g T})/g`` (limit ``(r-d)(T -
