@@ -318,11 +318,15 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
     t = time.perf_counter()
     reason = contract_error
     res = None
+    # the lognorm form uses mu only: the refinement budget goes to mu (docs/bound-forms.md §1);
+    # l2 and L_P stay sound upper bounds on the same leaves, only looser
+    focus = ("mu",) if problem.scenario.trigger.bound == "lognorm" else None
     if reason is None:
         try:
             res = sound_bounds(problem, mf, oset, wt, along=along,
                                lower={q: float(smp.values[q].max()) for q in QUANTITIES},
-                               subdivisions=subdiv, max_boxes=budget, rtol=rtol)
+                               subdivisions=subdiv, max_boxes=budget, rtol=rtol,
+                               focus=focus)
         except UnsupportedOperationError as exc:
             reason = f"no sound interval rule: {exc}"
     secs = time.perf_counter() - t

@@ -244,7 +244,8 @@ def _probe_split(space: _Space, LO: np.ndarray, HI: np.ndarray, active: list[str
 
 def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: Weighting, *,
                  along: bool, lower: dict[str, float], subdivisions: int, max_boxes: int,
-                 rtol: float = 0.02, probe: bool = True) -> SoundResult:
+                 rtol: float = 0.02, probe: bool = True,
+                 focus: tuple[str, ...] | None = None) -> SoundResult:
     """Interval branch and bound of ``sup`` of each quantity over the set (or along x_d).
 
     Parameters
@@ -257,6 +258,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         Budget of leaf evaluations (interval enclosures).
     rtol : float
         Requested tightness ``bound - lower <= rtol * scale``.
+    focus : tuple of str, optional
+        Refine only for these quantities (the budget goes to them); the others are still
+        bounded soundly on the same leaves, only looser.  Default: all.
 
     Returns
     -------
@@ -277,6 +281,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     while True:
         to_split: set[int] = set()
         for q in QUANTITIES:
+            if focus is not None and q not in focus:
+                converged[q] = False
+                continue
             b = np.where(alive, B[q], -np.inf)
             top = float(b.max())
             converged[q] = bool(np.isfinite(top) and top - best_lo[q] <= rtol * scale[q])
@@ -291,7 +298,8 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
             break
         evaluated += cost
         idx = np.array(sorted(to_split))
-        active = [q for q in QUANTITIES if not converged[q]]
+        active = [q for q in QUANTITIES if not converged[q]
+                  and (focus is None or q in focus)]
         if probe and len(space.axes) > 1:
             nlo, nhi, nb, nts = _probe_split(space, LO[idx], HI[idx], active, scale)
         else:

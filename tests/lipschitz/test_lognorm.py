@@ -11,7 +11,7 @@ import pytest
 
 from stmpc_verify import ScenarioError, build
 from stmpc_verify.design import Design
-from stmpc_verify.lipschitz import trigger_lognorm
+from stmpc_verify.lipschitz import lipschitz_constants, trigger_lognorm
 from stmpc_verify.offline.design import design_from_scenario, trigger_mu
 from stmpc_verify.scenario import scenario_from_data
 from stmpc_verify.trigger import sample_instants, trigger_config
@@ -50,7 +50,11 @@ def test_sound_mu_of_normal_linear_system_is_minus_a(problem) -> None:
     # the P-norm Lipschitz constant of the same system is ||A|| = sqrt(17)
     d = design_from_scenario(problem)
     assert d.bound == "lognorm" and d.mu == pytest.approx(mu) and d.growth == d.mu
-    assert d.L == pytest.approx(math.sqrt(17.0), rel=1e-6)
+    # the B&B spends its budget on mu for this form; L_P and l2 stay sound (>= exact)
+    assert d.L >= math.sqrt(17.0) * (1 - 1e-12)
+    rep = lipschitz_constants(problem, np.eye(2), "inertial")
+    for q in ("l2", "LP"):
+        assert rep.value(q, "sound", "set") >= math.sqrt(17.0) * (1 - 1e-12), q
 
 
 def test_lognorm_needs_computed_mu() -> None:
@@ -119,3 +123,16 @@ def test_trigger_with_too_small_mu_samples_too_late(problem) -> None:
     t1 = first.steps * cfg.delta_s
     e1 = _worst_error(1.0, 4.0, bad.wbar, np.array([t1]))[0]
     assert e1 > cfg.theta * 1.01
+
+
+def test_focus_on_mu_stays_sound_on_falcon() -> None:
+    """Soundness of the focused refinement on the AUV: every quantity's bound is at least
+    its sampled maximum (a focused bound below a sampled value would be a bug)."""
+    from stmpc_verify import load_problem
+
+    p = load_problem("paper-case1-tuned")
+    p = build(p.scenario.with_updates({"trigger.bound": "lognorm", "lipschitz.samples": 200}))
+    P = np.diag([5e3, 7e3, 150.0, 120.0, 390.0, 2.2])
+    rep = lipschitz_constants(p, P, "reference", max_boxes=300)
+    for q in ("l2", "LP", "mu"):
+        assert rep.value(q, "sound", "set") >= rep.value(q, "sampled", "set"), q
