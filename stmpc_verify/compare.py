@@ -96,9 +96,10 @@ def run_compare(problem: Problem, design: Design, *, controllers: tuple[str, ...
     return data, results
 
 
-def _f(v: Any, fmt: str = ".4g") -> str:
+def _f(v: Any, fmt: str = ".4g", none: str = "n/a") -> str:
+    """A table value; ``none`` says what a missing one means (``n/a``, ``never``, ``∞``)."""
     if v is None:
-        return "—"
+        return none
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, float):
@@ -113,6 +114,11 @@ def _t(v: float | None) -> str:
 def compare_markdown(data: dict[str, Any]) -> str:
     """``compare.md``: the per-controller table and, for ``paper-case1``, Table 2 discussed."""
     ds = data["design"]
+    tr0 = next(iter(data["controllers"].values()), {}).get("tracking", {})
+    pos_states = tr0.get("position_states") or ["x", "y"]
+    pos_unit = tr0.get("position_unit", "m")
+    pos_name = "pos" if pos_unit == "m" else f"norm e({', '.join(pos_states)})"
+    iae_unit = f"{pos_unit} s" if pos_unit not in ("-", "mixed") else f"{pos_unit}, times s"
     lines = [
         f"# Controller comparison: `{data['scenario']['name']}`",
         "",
@@ -124,11 +130,12 @@ def compare_markdown(data: dict[str, Any]) -> str:
         f"Design: {ds['label'] or 'design'} (frame `{ds['frame']}`), r = {ds['r']:.4g}, "
         f"d = {ds['d']:.4g}, L = {ds['L']:.4g} ({ds['L_source']}), w_bar = {ds['wbar']:.4g}, "
         f"bound `{ds['bound']}`, theta = {ds['theta']:.4g}, delta_min = "
-        f"{_f(ds['delta_min'])} s (capped: {ds['delta_min_capped']:.4g} s; — = infinite).",
+        f"{_f(ds['delta_min'], none='∞')} s (capped: {ds['delta_min_capped']:.4g} s).",
         "",
         "| controller | OCP solves | solves before X_r | samples | samples before X_r | "
         "t enter X_r (s) | "
-        "RMSE pos (m) | IAE pos (m s) | peak input | solve median (ms) | solve max (ms) | "
+        f"RMSE {pos_name} ({pos_unit}) | IAE {pos_name} ({iae_unit}) | peak input | "
+        "solve median (ms) | solve max (ms) | "
         "failures | soft solves |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -139,7 +146,7 @@ def compare_markdown(data: dict[str, Any]) -> str:
         lines.append(
             f"| `{n}` | {c['ocp_solves']} | {c['solves_before_Xr']} | {c['samples']} | "
             f"{c['samples_before_Xr']} | "
-            f"{_f(c['t_enter_Xr'])} | {_f(c['tracking']['position_rmse'])} | "
+            f"{_f(c['t_enter_Xr'], none='never')} | {_f(c['tracking']['position_rmse'])} | "
             f"{_f(c['tracking']['position_iae'])} | {_f(c['peak_input'], '.1f')} | "
             f"{_f(med, '.1f')} | {_f(mx, '.1f')} | {c['failures']} | {c['soft_solves']} |")
     lines += [
@@ -148,7 +155,8 @@ def compare_markdown(data: dict[str, Any]) -> str:
         "*solves before X_r* = solves before the first sample at which the measured "
         "||x_e||_P <= r (for `stmpc` / `bound-stmpc` the dual-mode switch, after which no OCP "
         "is solved); *samples* = state measurements / transmissions (triggers included); "
-        "RMSE / IAE of the Euclidean position error on the plant grid; solve times are wall "
+        f"RMSE / IAE of the Euclidean norm of the errors of {pos_states[0]} and {pos_states[1]} "
+        "(for a path model the position error) on the plant grid; solve times are wall "
         "times (hard + soft fallback) on this machine.",
     ]
     if "table2" in data:

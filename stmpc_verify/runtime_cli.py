@@ -2,13 +2,15 @@
 
 ``stmpc-verify simulate SCENARIO [--controller NAME] [--duration S] [--eta X] [--seed N]
 [--out DIR] [--certificate CERT] [--backend B] [--set KEY=VALUE ...]`` writes into ``DIR``
-(default ``sim-<scenario>-<controller>``): ``log.npz`` and ``log.csv`` (format:
-:mod:`stmpc_verify.simlog`), ``summary.json`` (keys: :mod:`stmpc_verify.simulate`) and the
+(default ``stmpc-verify-out/sim-<scenario>-<controller>``, an untracked working folder):
+``log.npz`` and ``log.csv`` (format: :mod:`stmpc_verify.simlog`), ``summary.json`` (keys:
+:mod:`stmpc_verify.simulate`) and the
 figures ``path.png``, ``states.png``, ``errors.png``, ``inputs.png``, ``intervals.png``,
 ``samples.png`` (analogues of the paper's Figs. 2-7).
 
 ``stmpc-verify compare SCENARIO [--out DIR] [...]`` runs the four controllers and writes
-``compare.json``, ``compare.md`` (:mod:`stmpc_verify.compare`) and ``paths.png``; ``--logs``
+``compare.json``, ``compare.md`` (:mod:`stmpc_verify.compare`) and ``paths.png`` (default
+``stmpc-verify-out/compare-<scenario>``); ``--logs``
 also keeps every controller's log and summary under ``DIR/<controller>/``.
 
 The design comes from ``--certificate`` (``quantities.design`` of a certificate issued for the
@@ -33,6 +35,9 @@ from .io import atomic_write_json, atomic_write_text, atomic_write_with
 from .problem import Problem, build
 from .simlog import SimLog
 
+#: Default output folder of ``simulate``/``compare`` (untracked, listed in .gitignore).
+WORK_DIR = Path("stmpc-verify-out")
+
 
 # -- shared options ----------------------------------------------------------------------------
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -46,6 +51,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                    help="take the design from this certificate JSON")
     p.add_argument("--set", dest="updates", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field, e.g. --set lipschitz.use=paper (repeatable)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (default: one line per controller run)")
 
 
 def _parse_updates(items: list[str]) -> dict[str, Any]:
@@ -103,19 +110,37 @@ def load_design(problem: Problem, certificate: str | None) -> Design:
 def _check_floats(args: argparse.Namespace) -> None:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ScenarioError("--duration", f"must be a finite number > 0, got {args.duration}")
-    if args.eta is not None and not (math.isfinite(args.eta) and args.eta >= 0):
-        raise ScenarioError("--eta", f"must be a finite number >= 0, got {args.eta}")
+    from .scenario import ETA_LIMIT
+
+    if args.eta is not None and not (math.isfinite(args.eta) and 0 <= args.eta <= ETA_LIMIT):
+        raise ScenarioError("--eta", f"must be a finite number in [0, {ETA_LIMIT:g}] (a bound "
+                            f"on ||G w||_2 in the units of dx/dt), got {args.eta}")
     if args.seed is not None and args.seed < 0:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
 
 
-class _Progress:
-    """A rich progress bar on a terminal, nothing otherwise."""
+def _check_duration(args: argparse.Namespace, problem: Problem) -> None:
+    """``--duration`` within the plant-step limit of a scenario (bad input, not a MemoryError)."""
+    from .scenario import MAX_PLANT_STEPS
 
-    def __init__(self) -> None:
+    if args.duration is not None:
+        steps = args.duration / problem.scenario.simulation.plant_step
+        if steps > MAX_PLANT_STEPS:
+            raise ScenarioError("--duration", f"{steps:.3g} plant steps; at most "
+                                f"{MAX_PLANT_STEPS:g} (the log would not fit in memory)")
+
+
+class _Progress:
+    """Closed-loop progress on stderr: a rich bar on a terminal; otherwise one plain line per
+    finished controller run with its wall time; nothing with ``--quiet``."""
+
+    def __init__(self, quiet: bool = False, prefix: str = "simulate") -> None:
         self.bar = None
+        self.quiet = quiet
+        self.prefix = prefix
         self.tasks: dict[str, Any] = {}
-        if sys.stderr.isatty():
+        self.started: dict[str, float] = {}
+        if sys.stderr.isatty() and not quiet:
             from rich.progress import Progress
 
             self.bar = Progress(transient=True)
@@ -130,11 +155,40 @@ class _Progress:
             self.bar.__exit__(*exc)  # type: ignore[arg-type]
 
     def update(self, name: str, j: int, n: int) -> None:
-        if self.bar is None or (j % 20 and j != n):
+        import time
+
+        if self.quiet:
+            return
+        if self.bar is None:
+            now = time.perf_counter()
+            self.started.setdefault(name, now)
+            if j == n:
+                print(f"[{self.prefix}] {name:<13} {now - self.started[name]:7.1f} s  "
+                      f"{n} plant steps", file=sys.stderr, flush=True)
+            return
+        if j % 20 and j != n:
             return
         if name not in self.tasks:
             self.tasks[name] = self.bar.add_task(f"simulating {name}", total=n)
         self.bar.update(self.tasks[name], completed=j)
+
+
+def _rmse_text(tr: dict[str, Any]) -> str:
+    """``position_rmse`` in the model's words: "position RMSE 0.1 m" for a planar position,
+    "RMSE of ||(e_x1, e_x2)|| 0.1 (-)" for other states (never a wrong unit)."""
+    states = tr.get("position_states") or ["x", "y"]
+    unit = tr.get("position_unit", "m")
+    v = tr["position_rmse"]
+    if unit == "m":
+        return f"position RMSE {v:.4g} m"
+    return f"RMSE of ||(e_{states[0]}, e_{states[1]})|| {v:.4g} ({unit})"
+
+
+def _label(names: dict[str, Any], units: dict[str, Any], kind: str, i: int) -> str:
+    """Axis label "name (unit)" from the log's meta (unit omitted when unknown)."""
+    nm = names[kind][i]
+    un = (units.get(kind) or [None] * (i + 1))[i] if units else None
+    return f"{nm} ({un})" if un else nm
 
 
 # -- figures -----------------------------------------------------------------------------------
@@ -156,6 +210,7 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
     """The run's figures (paper Figs. 2-7 analogues) into ``out``."""
     plt = _plt()
     names = log.meta["names"]
+    units = log.meta.get("units", {})
     ctrl = summary["controller"]
     tt = log.trigger_times
     files: list[Path] = []
@@ -164,7 +219,8 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
     ax.plot(log.x_d[:, 0], log.x_d[:, 1], "k--", lw=1, label="reference")
     ax.plot(log.x[:, 0], log.x[:, 1], lw=1.5, label=ctrl)
     ax.plot(log.x[log.trigger, 0], log.x[log.trigger, 1], "o", ms=3, label="triggers (OCP)")
-    ax.set_xlabel(f"{names['state'][0]}"), ax.set_ylabel(f"{names['state'][1]}")
+    ax.set_xlabel(_label(names, units, "state", 0))
+    ax.set_ylabel(_label(names, units, "state", 1))
     ax.set_aspect("equal", adjustable="datalim"), ax.legend(), ax.grid(alpha=0.3)
     ax.set_title(f"{summary['scenario']['name']}: path ({ctrl})")
     files.append(out / "path.png")
@@ -180,7 +236,7 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
                 a.plot(log.t, ref[:, i], "k--", lw=0.8, label="reference")
             for t in tt:
                 a.axvline(t, color="tab:red", lw=0.4, alpha=0.4)
-            a.set_ylabel(names["state"][i]), a.grid(alpha=0.3)
+            a.set_ylabel(_label(names, units, "state", i)), a.grid(alpha=0.3)
         np.atleast_1d(axs)[0].set_title(f"{title} (red: trigger instants)")
         np.atleast_1d(axs)[-1].set_xlabel("t (s)")
         files.append(out / fname)
@@ -193,7 +249,7 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
         a.plot(log.t, log.u_d[:, i], "k--", lw=0.8, label="feed-forward")
         a.axhline(problem.model.u_ub[i], color="gray", lw=0.8)
         a.axhline(problem.model.u_lb[i], color="gray", lw=0.8)
-        a.set_ylabel(names["input"][i]), a.grid(alpha=0.3)
+        a.set_ylabel(_label(names, units, "input", i)), a.grid(alpha=0.3)
     np.atleast_1d(axs)[0].legend(loc="upper right")
     np.atleast_1d(axs)[0].set_title("inputs with bounds")
     np.atleast_1d(axs)[-1].set_xlabel("t (s)")
@@ -225,17 +281,43 @@ def write_figures(log: SimLog, summary: dict[str, Any], problem: Problem, out: P
     return files
 
 
+#: Line styles of the compared controllers (distinguishable also in grey print).
+_STYLES = [("tab:blue", "-"), ("tab:orange", "--"), ("tab:green", "-."), ("tab:red", ":"),
+           ("tab:purple", (0, (5, 1, 1, 1)))]
+
+
 def write_compare_figure(results: dict[str, Any], out: Path) -> Path:
+    """``paths.png``: an overview with every controller (own colour and line style) and one
+    panel per controller against the reference, axes in the model's names and units."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 5))
     first = next(iter(results.values())).log
-    ax.plot(first.x_d[:, 0], first.x_d[:, 1], "k--", lw=1, label="reference")
-    for name, res in results.items():
-        ax.plot(res.log.x[:, 0], res.log.x[:, 1], lw=1.2, label=name)
-    ax.set_aspect("equal", adjustable="datalim"), ax.grid(alpha=0.3), ax.legend()
-    names = first.meta["names"]["state"]
-    ax.set_xlabel(names[0]), ax.set_ylabel(names[1])
-    ax.set_title("paths of the four controllers")
+    names = first.meta["names"]
+    units = first.meta.get("units", {})
+    n = len(results)
+    fig = plt.figure(figsize=(11, 4.2 + 2.6 * ((n + 1) // 2)))
+    grid = fig.add_gridspec(1 + (n + 1) // 2, 2, height_ratios=[1.6] + [1] * ((n + 1) // 2))
+    ax = fig.add_subplot(grid[0, :])
+    ax.plot(first.x_d[:, 0], first.x_d[:, 1], "k-", lw=2.2, alpha=0.35, label="reference")
+    ax.plot(first.x_d[:1, 0], first.x_d[:1, 1], "k*", ms=11,
+            label="reference at t = 0 (the equilibrium for a constant reference)")
+    for k, (name, res) in enumerate(results.items()):
+        col, ls = _STYLES[k % len(_STYLES)]
+        ax.plot(res.log.x[:, 0], res.log.x[:, 1], color=col, ls=ls, lw=1.3, label=name)
+    ax.set_aspect("equal", adjustable="datalim"), ax.grid(alpha=0.3), ax.legend(fontsize=8)
+    ax.set_xlabel(_label(names, units, "state", 0))
+    ax.set_ylabel(_label(names, units, "state", 1))
+    ax.set_title("paths of the compared controllers (one panel each below)")
+    for k, (name, res) in enumerate(results.items()):
+        col, ls = _STYLES[k % len(_STYLES)]
+        a = fig.add_subplot(grid[1 + k // 2, k % 2])
+        a.plot(first.x_d[:, 0], first.x_d[:, 1], "k-", lw=2.2, alpha=0.35, label="reference")
+        a.plot(res.log.x[:, 0], res.log.x[:, 1], color=col, ls=ls, lw=1.2, label=name)
+        a.plot(res.log.x[res.log.trigger, 0], res.log.x[res.log.trigger, 1], "o", ms=2.5,
+               color=col, label="OCP solves")
+        a.set_title(name, fontsize=9), a.grid(alpha=0.3), a.legend(fontsize=7)
+        a.set_xlabel(_label(names, units, "state", 0), fontsize=8)
+        a.set_ylabel(_label(names, units, "state", 1), fontsize=8)
+    fig.tight_layout()
     path = out / "paths.png"
     _save(fig, path)
     return path
@@ -259,9 +341,10 @@ def _run_simulate(args: argparse.Namespace) -> int:
                             f"(known: {', '.join(CONTROLLERS)})")
     _check_floats(args)
     problem = load_run_problem(args)
+    _check_duration(args, problem)
     design = load_design(problem, args.certificate)
-    out = Path(args.out or f"sim-{problem.scenario.name}-{args.controller}")
-    with _Progress() as prog:
+    out = Path(args.out or WORK_DIR / f"sim-{problem.scenario.name}-{args.controller}")
+    with _Progress(args.quiet, "simulate") as prog:
         res = simulate(problem, design, args.controller, duration=args.duration, eta=args.eta,
                        seed=args.seed, backend=args.backend,
                        progress=lambda j, n: prog.update(args.controller, j, n))
@@ -271,7 +354,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         write_figures(res.log, res.summary, problem, out)
     s = res.summary
     print(f"{args.controller}: {s['ocp_solves']} OCP solves ({s['solves_before_Xr']} before "
-          f"X_r), {s['samples']} samples, position RMSE {s['tracking']['position_rmse']:.4g} m, "
+          f"X_r), {s['samples']} samples, {_rmse_text(s['tracking'])}, "
           f"{s['failures']} failures, {s['soft_solves']} soft solves -> {out}")
     return EXIT_OK
 
@@ -289,9 +372,10 @@ def _run_compare(args: argparse.Namespace) -> int:
 
     _check_floats(args)
     problem = load_run_problem(args)
+    _check_duration(args, problem)
     design = load_design(problem, args.certificate)
-    out = Path(args.out or f"compare-{problem.scenario.name}")
-    with _Progress() as prog:
+    out = Path(args.out or WORK_DIR / f"compare-{problem.scenario.name}")
+    with _Progress(args.quiet, "compare") as prog:
         data, results = run_compare(problem, design, duration=args.duration, eta=args.eta,
                                     seed=args.seed, backend=args.backend, progress=prog.update)
     atomic_write_json(out / "compare.json", data)
@@ -303,7 +387,7 @@ def _run_compare(args: argparse.Namespace) -> int:
             atomic_write_json(out / name / "summary.json", res.summary)
     for name, c in data["controllers"].items():
         print(f"{name:<12} solves {c['ocp_solves']:>4}  before X_r {c['solves_before_Xr']:>4}  "
-              f"samples {c['samples']:>5}  RMSE {c['tracking']['position_rmse']:.4g} m")
+              f"samples {c['samples']:>5}  {_rmse_text(c['tracking'])}")
     print(f"-> {out}")
     return EXIT_OK
 

@@ -85,6 +85,14 @@ def inputs_from_data(d: dict[str, Any]) -> ClosedFormInputs:
     return ClosedFormInputs(**kw)
 
 
+def x0_error_P(problem: Problem, design: Design) -> float:
+    """``||x0 - x_d(0)||_P`` in the design's frame (``<= r``: x0 starts inside X_r, the
+    report warns that the OCP is then never solved)."""
+    xd0 = np.asarray(problem.reference.state(0.0), float)
+    e = design.to_frame(problem, problem.error(problem.x0, 0.0), xd0)
+    return float(np.sqrt(max(float(e @ design.P @ e), 0.0)))
+
+
 def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
                 data: StageData) -> dict[str, Any]:
     dms = delta_min_readings(inp)
@@ -95,6 +103,10 @@ def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
         "c": inp.c, "c_star": inp.c_star,
         "eig_P": np.linalg.eigvalsh(design.P).tolist(),
         "state_names": list(problem.model.state_names),
+        "state_units": list(problem.model.state_units),
+        "input_names": list(problem.model.input_names),
+        "input_units": list(problem.model.input_units),
+        "x0_error_P": x0_error_P(problem, design),
         "eig_Q": np.linalg.eigvalsh(problem.Q).tolist(),
         "paper_P": None if problem.P_given is None else problem.P_given.tolist(),
         "delta_min": {k: {"value": finite_or_none(v), "capped": finite_or_none(min(v, problem.T))}
