@@ -174,7 +174,14 @@ class TerminalSpec(_Strict):
     r: float | None = Field(None, gt=0)
     alpha: float | None = Field(None, gt=0, lt=1)
     d: float | None = Field(None, gt=0)
-    design: Literal["given", "lqr", "lqr-scheduled", "sdp"] = "sdp"
+    design: Literal["given", "lqr", "lqr-scheduled", "sdp", "chen-allgower"] = "sdp"
+    kappa_shift: float | None = Field(None, gt=0, description="chen-allgower: the shift k of "
+                                      "(A_K + k I)^T P + P (A_K + k I) = -(Q + K^T R K); "
+                                      "default half of -max Re lambda(A_K)")
+    radius_rule: Literal["safety", "bisection"] = Field(
+        "safety", description="design radius from the worst-case-search radius: 0.9 x it, "
+        "then halving (safety) or geometric bisection to 1 % (bisection), each trial "
+        "re-checked at the worst-case-search level with independent seeds")
     frame: Literal["inertial", "reference"] = "reference"
     objective: Literal["decay", "min-lambda-max", "max-region"] = "max-region"
     sdp_solver: Literal["CLARABEL", "SCS"] = "CLARABEL"
@@ -224,6 +231,8 @@ class LipschitzSpec(_Strict):
     samples: int = Field(2000, ge=10)
     evt_blocks: int = Field(50, ge=5)
     subdivisions: int = Field(4, ge=1, description="boxes per dimension for the sound bound")
+    sound_boxes: int | None = Field(None, ge=10, description="evaluation budget of the sound "
+                                    "branch and bound over the set (default 3000)")
     use: Literal["computed", "paper"] = Field(
         "computed", description="which L the trigger and conditions use")
 
@@ -242,7 +251,7 @@ class LipschitzSpec(_Strict):
 class TriggerSpec(_Strict):
     """Self-triggering rule (spec sec. 5.2, 8)."""
 
-    bound: Literal["gronwall", "paper-literal", "paper-linexp"] = "gronwall"
+    bound: Literal["gronwall", "paper-literal", "paper-linexp", "lognorm"] = "gronwall"
     sampling_period: float = Field(0.01, gt=0, description="sensor grid delta_s (s)")
     epsilon: float | None = Field(None, gt=0, description="termination epsilon_s; "
                                   "default min(delta_s, delta_min / 2)")

@@ -130,7 +130,7 @@ def eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: Close
     by = {c.id: c for c in data.checks}
     blockers = [cid for cid in req if cid not in ids and not (
         cid in by and by[cid].verdict == "holds" and by[cid].evidence.rank >= req[cid].rank)]
-    weak_L = inp.L_evidence.rank < Evidence.WORST_CASE.rank
+    weak_L = inp.growth_evidence.rank < Evidence.WORST_CASE.rank
     if weak_L:
         blockers.append("L evidence below worst-case-search (closed forms not certified)")
     finite = [v for v in [eta_cf, *per_check.values()] if v is not None and math.isfinite(v)]
@@ -149,7 +149,7 @@ def eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: Close
     data.quantities["delta_min_curve"] = {
         "eta": rounded(etas, 8),
         **{k: rounded([c[k] for c in curves], 6)
-           for k in ("paper-literal", "gronwall", "paper-linexp")}}
+           for k in curves[0]}}
     # (r, eta) map with d fixed
     d = design.d
     # r - d log-spaced around the design's r - d (d fixed), so the design sits inside the grid

@@ -49,9 +49,9 @@ from .closed_forms import closed_forms, quantities
 from .common import THEOREM1_SAMPLES, VERSIONED, StageData, seeds
 from .eta_search import eta_and_map
 from .h5_stage import h5_checks
-from .lipschitz_stage import lipschitz_report, set_containment
+from .lipschitz_stage import lipschitz_report, segment_check, set_containment
 from .region_stage import h4_check, region_checks, structural_check
-from .terminal_stage import frame_constants, terminal_ingredients
+from .terminal_stage import frame_constants, sdp_settings, terminal_ingredients
 from .theorem1_stage import theorem1_lhs
 
 
@@ -135,8 +135,14 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             term = terminal_ingredients(problem, data)
         with st.stage("lipschitz", "l2, L_P, mu: sampled, EVT, sound"):
             L, L_ev, L_source, rep = lipschitz_report(problem, term, seed, data)
-        design = design_from_terminal(problem, term, L, L_ev, L_source)
+        used_mu = data.quantities["lipschitz"].get("used_mu")
+        design = design_from_terminal(
+            problem, term, L, L_ev, L_source,
+            mu=None if used_mu is None else used_mu["value"],
+            mu_evidence=None if used_mu is None else used_mu["evidence"])
         data.checks.append(set_containment(problem, design, rep))
+        if bound == "lognorm":
+            data.checks.append(segment_check(rep, data.checks[-1]))
         with st.stage("frame", "eigenvalue bounds along the reference"):
             fc = frame_constants(problem, design)
         gate()
@@ -212,6 +218,7 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
                          "terminal": sc.terminal.model_dump(mode="json"),
                          "lipschitz": sc.lipschitz.model_dump(mode="json"),
                          "trigger": sc.trigger.model_dump(mode="json"),
+                         "sdp": sdp_settings(term),
                          "theorem1_samples": THEOREM1_SAMPLES,
                          "fail_fast": fail_fast,
                          "required": {k: v.value for k, v in

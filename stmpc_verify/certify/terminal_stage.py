@@ -51,3 +51,13 @@ def frame_constants(problem: Problem, design: Design) -> dict[str, Any]:
             "lam_max_P": float(lamP[-1]), "lam_min_P": float(lamP[0]),
             "lam_min_Q": float(lamQ[0]), "lam_max_Q": float(lamQ[-1]),
             "times": ts, "u_d": sys.u_d_at(ts).T, "system": sys}
+
+
+def sdp_settings(term: Any) -> dict[str, Any] | None:
+    """Which SDP solver solved the terminal LMI, its status and every attempt (the solver
+    fallback of :func:`stmpc_verify.terminal.sdp.solve_common_lyapunov`); None without SDP."""
+    sdp = (getattr(term, "info", None) or {}).get("sdp")
+    if not sdp:
+        return None
+    return {"solved_by": sdp.get("solved_by", sdp.get("solver")), "status": sdp.get("status"),
+            "attempts": sdp.get("attempts", [])}
