@@ -28,6 +28,7 @@ from pydantic import (
 )
 
 from .errors import ScenarioError
+from .scenario_tune import TuneSpec
 
 SCENARIO_SCHEMA = "stmpc-verify/scenario/1"
 
@@ -242,6 +243,8 @@ class Scenario(_Strict):
     solver: SolverSpec = Field(default_factory=SolverSpec)
     simulation: SimulationSpec = Field(default_factory=SimulationSpec)
     seed: int = Field(0, ge=0)
+    tune: TuneSpec | None = Field(None, description="search space of `stmpc-verify tune` "
+                                  "(stmpc_verify.scenario_tune; absent: its defaults)")
     assumptions: dict[str, str] = Field(
         default_factory=dict,
         description="field path -> why the value is our assumption (not from the paper)")
