@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 TERMINAL_DESIGNS = ("given", "lqr", "lqr-scheduled", "sdp")
 SDP_OBJECTIVES = ("decay", "min-lambda-max", "max-region")
@@ -83,28 +83,47 @@ class TuneSpec(BaseModel):
     x0: list[list[float]] | None = Field(None, description="OPENS x0: candidate states")
     sampler: Literal["tpe", "nsga2"] = "tpe"
 
-    @model_validator(mode="after")
-    def _check(self) -> TuneSpec:
+    @field_validator("R_scale", "Q_scale", "lipschitz_box_scale")
+    @classmethod
+    def _scales(cls, v: list[float] | None, info: ValidationInfo) -> list[float] | None:
+        _range(info.field_name, v)
+        return v
+
+    @field_validator("alpha")
+    @classmethod
+    def _alpha(cls, v: list[float]) -> list[float]:
+        _range("alpha", v, below_one=True)
+        return v
+
+    @field_validator("eta")
+    @classmethod
+    def _eta(cls, v: list[float] | None) -> list[float] | None:
+        _range("eta", v, positive=False)
+        if v is not None and v[0] < 0:
+            raise ValueError("eta must be >= 0")
+        return v
+
+    @field_validator("T_periods")
+    @classmethod
+    def _periods(cls, v: list[int] | None) -> list[int] | None:
+        if v is not None:
+            _range("T_periods", [float(x) for x in v])
+        return v
+
+    @field_validator("designs", "sdp_objectives", "frames", "bounds", "sampling_periods", "x0")
+    @classmethod
+    def _lists(cls, v: list | None, info: ValidationInfo) -> list | None:
         from .bounds import BOUND_FORMS
 
-        _range("R_scale", self.R_scale)
-        _range("Q_scale", self.Q_scale)
-        _range("alpha", self.alpha, below_one=True)
-        _range("lipschitz_box_scale", self.lipschitz_box_scale)
-        _range("eta", self.eta, positive=False)
-        if self.eta is not None and self.eta[0] < 0:
-            raise ValueError("eta must be >= 0")
-        if self.T_periods is not None:
-            _range("T_periods", [float(v) for v in self.T_periods])
-        _choices("designs", self.designs, TERMINAL_DESIGNS)
-        _choices("sdp_objectives", self.sdp_objectives, SDP_OBJECTIVES)
-        _choices("frames", self.frames, FRAMES)
-        _choices("bounds", self.bounds, tuple(BOUND_FORMS))
-        _choices("sampling_periods", self.sampling_periods)
-        if self.sampling_periods is not None and min(self.sampling_periods) <= 0:
+        allowed = {"designs": TERMINAL_DESIGNS, "sdp_objectives": SDP_OBJECTIVES,
+                   "frames": FRAMES, "bounds": tuple(BOUND_FORMS)}.get(info.field_name)
+        _choices(info.field_name, v, allowed)
+        if info.field_name == "sampling_periods" and v is not None and min(v) <= 0:
             raise ValueError("sampling_periods must be > 0")
-        if self.x0 is not None:
-            _choices("x0", self.x0)
+        return v
+
+    @model_validator(mode="after")
+    def _cross(self) -> TuneSpec:
         if self.sdp_objectives is not None and "sdp" not in self.designs:
             raise ValueError("sdp_objectives given but 'sdp' is not among designs "
                              "(contradictory search space)")

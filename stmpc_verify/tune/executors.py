@@ -15,7 +15,7 @@ from typing import Any
 from ..errors import ScenarioError
 
 #: Seconds to wait for a Dask scheduler before calling its address bad input.
-DASK_CONNECT_TIMEOUT = 5.0
+DASK_CONNECT_TIMEOUT = 3.0
 
 
 class SerialExecutor:
@@ -90,7 +90,8 @@ class DaskExecutor:
     def wait_one(self, futures: list[Any]) -> tuple[list[Any], list[Any]]:
         from distributed import wait
 
-        done, pending = wait(futures, return_when="FIRST_COMPLETED")
+        with self.client.as_current():  # wait() uses the current client
+            done, pending = wait(futures, return_when="FIRST_COMPLETED")
         return list(done), list(pending)
 
     def close(self, cancel: bool = False) -> None:

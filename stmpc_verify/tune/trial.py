@@ -137,16 +137,14 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
                             "value": None, "threshold": None, "sense": None,
                             "note": str(exc)}])
         times["scenario"] = time.perf_counter() - t0
-        res["stage_times"] = times
-        return res
+        return _finish(res, mode, times, t0)
     res["scenario"] = sc.to_data()
     times["scenario"] = time.perf_counter() - t0
     try:
         cert = _certify(sc, fail_fast=(mode == "design"))
     except (SolverError, ScenarioError) as exc:
         res.update(error=f"certify failed: {exc}", constraint=100.0)
-        res["stage_times"] = times
-        return res
+        return _finish(res, mode, times, t0)
     times.update({f"certify.{k}": float(v) for k, v in cert.timings.items() if k != "total"})
     res["verdict"] = cert.verdict
     q = cert.quantities
@@ -166,9 +164,7 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
                              else WORST["log10_eta_max"]}
         if ok:
             res["certificate"] = cert.to_data()
-        res["stage_times"] = times
-        res["seconds"] = time.perf_counter() - t0
-        return res
+        return _finish(res, mode, times, t0)
     res["constraint"] = constraint_value(res["failed"])
     if cert.verdict == "certified":
         t1 = time.perf_counter()
@@ -191,8 +187,16 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
             res["objectives"] = {"ocp_solves": float(summ["ocp_solves"]),
                                  "position_rmse": float(rmse) if rmse is not None else 1e12,
                                  "delta_min": res["delta_min"]}
+    return _finish(res, mode, times, t0)
+
+
+def _finish(res: dict[str, Any], mode: str, times: dict[str, float], t0: float
+            ) -> dict[str, Any]:
+    """Placeholder objectives for a trial without any (never reported: it is infeasible)."""
+    keys = ("log10_eta_max",) if mode == "maximise-eta" else (
+        "ocp_solves", "position_rmse", "delta_min")
     if not res["feasible"]:
-        res["objectives"] = {k: WORST[k] for k in ("ocp_solves", "position_rmse", "delta_min")}
+        res["objectives"] = {k: WORST[k] for k in keys}
     res["stage_times"] = times
     res["seconds"] = time.perf_counter() - t0
     return res
