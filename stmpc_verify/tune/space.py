@@ -86,7 +86,10 @@ class SearchSpace:
             dims.append(Dim("Q_scale", "float", *spec.Q_scale, log=True))
         tp = spec.T_periods or [1, n_sc]
         dims.append(Dim("T_periods", "int", float(tp[0]), float(tp[1])))
-        dims.append(Dim("alpha", "float", *spec.alpha))
+        a_lo, a_hi = spec.alpha
+        if "alpha" not in spec.model_fields_set:  # the default range holds the user's alpha
+            a_lo, a_hi = min(a_lo, sc.terminal.alpha), max(a_hi, sc.terminal.alpha)
+        dims.append(Dim("alpha", "float", a_lo, a_hi))
         designs = tuple(d for d in spec.designs if d != "given" or sc.weights.P is not None)
         if not designs:
             raise ScenarioError("tune.designs", "only 'given', but the scenario has no weights.P")

@@ -29,7 +29,8 @@ DESIGN_OBJECTIVES = (("ocp_solves", "minimize"), ("position_rmse", "minimize"),
                      ("delta_min", "maximize"))
 ETA_OBJECTIVES = (("log10_eta_max", "maximize"),)
 #: Trial-result keys kept in the storage (the certificate goes to DIR/trials/).
-KEPT = ("feasible", "constraint", "objectives", "failed", "error", "verdict", "eta_max",
+KEPT = ("feasible", "constraint", "objectives", "failed", "failed_at_declared_eta", "error",
+        "verdict", "eta_max",
         "eta_max_blockers", "delta_min", "summary", "stage_times", "seconds")
 
 ProgressFn = Callable[[dict[str, Any]], None]

@@ -143,7 +143,10 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
     try:
         cert = _certify(sc, fail_fast=(mode == "design"))
     except (SolverError, ScenarioError) as exc:
-        res.update(error=f"certify failed: {exc}", constraint=100.0)
+        res.update(error=f"certify failed: {exc}", constraint=100.0,
+                   failed=[{"id": "certify", "verdict": "error", "margin": None,
+                            "value": None, "threshold": None, "sense": None,
+                            "note": str(exc)[:200]}])
         return _finish(res, mode, times, t0)
     times.update({f"certify.{k}": float(v) for k, v in cert.timings.items() if k != "total"})
     res["verdict"] = cert.verdict
@@ -157,6 +160,13 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
     res["eta_max_blockers"] = list(q.get("eta_max_blockers") or [])
     res["delta_min"] = float(design.delta_min)
     if mode == "maximise-eta":
+        # what blocks every eta: the certificate's eta_max blockers (not the eta checks)
+        res["failed_at_declared_eta"] = [f["id"] for f in res["failed"]]
+        blockers = set(res["eta_max_blockers"])
+        res["failed"] = [f for f in res["failed"] if f["id"] in blockers] + [
+            {"id": b, "verdict": "blocks", "margin": None, "value": None, "threshold": None,
+             "sense": None, "note": b} for b in res["eta_max_blockers"]
+            if b not in {f["id"] for f in res["failed"]}]
         ok = eta_max is not None and eta_max > 0
         res["constraint"] = 0.0 if ok else constraint_value(res["failed"]) or 1.0
         res["feasible"] = ok

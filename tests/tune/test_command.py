@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from stmpc_verify import cli
+from stmpc_verify.scenario import load_scenario
 from tests.cli.test_bad_input import ROOT, run_cli
 
 TOY = "tests/data/toy-tune.toml"
@@ -34,24 +36,56 @@ def _trials(db: Path) -> dict[int, tuple[str, dict]]:
         con.close()
 
 
-def test_small_tune_gives_a_certified_runnable_best(tmp_path: Path) -> None:
-    out = tmp_path / "t"
-    res = run_cli("tune", TOY, "--budget", "3", "--jobs", "1", "--seed", "1", "--out", str(out))
-    assert res.returncode == 0, res.stderr
-    assert "Traceback" not in res.stderr
-    for name in ("best.toml", "best.json", "pareto.json", "pareto.md", "pareto.png",
-                 "study.db"):
+def _n_complete(db: Path) -> int:
+    try:
+        return sum(s == "COMPLETE" for s, _ in _trials(db).values()) if db.exists() else 0
+    except sqlite3.OperationalError:  # the storage is still being created
+        return 0
+
+
+def test_killed_tune_resumes_keeping_every_trial_and_best_certifies(tmp_path: Path) -> None:
+    """SIGKILL a run after its first finished trial, resume it; then the best design's
+    ``best.toml`` is certified by a separate ``certify`` process, keeps the user's x0 and
+    eta, and is no worse than the user's own design (trial 0)."""
+    out = tmp_path / "r"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "stmpc_verify.cli", "tune", TOY, "--budget", "8", "--jobs",
+           "1", "--seed", "1", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None:
+            if _n_complete(out / "study.db"):
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("no finished trial within 120 s")
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    before = {n: p for n, (s, p) in _trials(out / "study.db").items() if s == "COMPLETE"}
+    assert 1 <= len(before) < 8
+    assert not (out / "pareto.json").exists()  # the killed run wrote no result
+    res = run_cli("tune", TOY, "--budget", str(len(before) + 1), "--jobs", "1", "--out",
+                  str(out), "--resume", "--seed", "1")
+    assert res.returncode == 0, res.stdout + res.stderr
+    after = {n: p for n, (s, p) in _trials(out / "study.db").items() if s == "COMPLETE"}
+    assert all(after.get(n) == p for n, p in before.items())  # kept, unchanged
+    assert len(after) == len(before) + 1
+    data = json.loads((out / "pareto.json").read_text())
+    assert {t["number"] for t in data["trials"]} == set(after)
+    for name in ("best.toml", "best.json", "pareto.md", "pareto.png"):
         assert (out / name).exists(), name
     # a separate certify process on best.toml says certified
     cres = run_cli("certify", str(out / "best.toml"), "--out", str(tmp_path / "c"), "--quiet")
     assert cres.returncode == 0, cres.stdout + cres.stderr
+    cert = json.loads(next((tmp_path / "c").glob("*.json")).read_text())
+    assert cert["verdict"] == "certified"
     best = tomllib.loads((out / "best.toml").read_text())
     user = tomllib.loads((ROOT / TOY).read_text())
     assert best["x0"] == user["x0"]
     assert best["disturbance"]["eta"] == user["disturbance"]["eta"]
-    cert = json.loads(next((tmp_path / "c").glob("*.json")).read_text())
-    assert cert["verdict"] == "certified"
-    data = json.loads((out / "pareto.json").read_text())
     start = [t for t in data["trials"] if t["start"]]
     assert len(start) == 1 and start[0]["number"] == 0
     chosen = next(t for t in data["trials"] if t["number"] == data["best"])
@@ -63,35 +97,10 @@ def test_small_tune_gives_a_certified_runnable_best(tmp_path: Path) -> None:
     assert data["stage_seconds_median"]["certify.terminal"] > 0
 
 
-def test_resume_after_kill_keeps_every_finished_trial(tmp_path: Path) -> None:
-    out = tmp_path / "r"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "stmpc_verify.cli", "tune", TOY, "--budget", "8", "--jobs",
-           "1", "--out", str(out), "--quiet"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 90
-        while time.time() < deadline:
-            if (out / "study.db").exists() and sum(
-                    s == "COMPLETE" for s, _ in _trials(out / "study.db").values()) >= 2:
-                break
-            time.sleep(0.3)
-        else:
-            pytest.fail("no two finished trials within 90 s")
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-    before = {n: p for n, (s, p) in _trials(out / "study.db").items() if s == "COMPLETE"}
-    assert len(before) >= 2
-    res = run_cli("tune", TOY, "--budget", str(len(before) + 1), "--jobs", "1", "--out",
-                  str(out), "--resume", "--quiet")
-    assert res.returncode in (0, 1), res.stderr
-    after = {n: p for n, (s, p) in _trials(out / "study.db").items() if s == "COMPLETE"}
-    assert all(after.get(n) == p for n, p in before.items())  # kept, unchanged
-    assert len(after) == len(before) + 1
-    data = json.loads((out / "pareto.json").read_text())
-    assert {t["number"] for t in data["trials"]} == set(after)
+def _main(capsys: pytest.CaptureFixture, *args: str) -> tuple[int, list[str]]:
+    code = cli.main(list(args))
+    err = capsys.readouterr().err
+    return code, [ln for ln in err.splitlines() if ln.strip()]
 
 
 @pytest.mark.parametrize("args, field", [
@@ -99,10 +108,10 @@ def test_resume_after_kill_keeps_every_finished_trial(tmp_path: Path) -> None:
     (["--dask-scheduler", "tcp://127.0.0.1:9"], "--dask-scheduler"),
     (["--resume"], "--resume"),
 ])
-def test_bad_options_exit_2_with_one_line(tmp_path: Path, args: list[str], field: str) -> None:
-    res = run_cli("tune", TOY, "--out", str(tmp_path / "x"), *args)
-    assert res.returncode == 2, res.stderr
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip() and "Warning" not in ln]
+def test_bad_options_exit_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                         args: list[str], field: str) -> None:
+    code, lines = _main(capsys, "tune", TOY, "--out", str(tmp_path / "x"), "--quiet", *args)
+    assert code == 2
     assert len(lines) == 1 and lines[0].startswith(f"stmpc-verify: error: {field}:"), lines
 
 
@@ -112,12 +121,26 @@ def test_bad_options_exit_2_with_one_line(tmp_path: Path, args: list[str], field
     ('R_scale = [1.0, 1.0]\nT_periods = [1, 1]\nalpha = [0.99, 0.99]\ndesigns = ["lqr"]\n'
      'bounds = ["gronwall"]', "tune"),
 ])
-def test_empty_or_contradictory_space_exit_2(tmp_path: Path, table: str, field: str) -> None:
+def test_empty_or_contradictory_space_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                            table: str, field: str) -> None:
     text = (ROOT / TOY).read_text().split("[tune]")[0] + "[tune]\n" + table + "\n"
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    res = run_cli("tune", str(path), "--out", str(tmp_path / "x"))
-    assert res.returncode == 2, res.stderr
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    code, lines = _main(capsys, "tune", str(path), "--out", str(tmp_path / "x"))
+    assert code == 2
     assert len(lines) == 1 and lines[0].startswith(f"stmpc-verify: error: {field}:"), lines
     assert not (tmp_path / "x" / "study.db").exists()
+
+
+@pytest.mark.slow
+def test_tune_builtin_scenario_best_certifies(tmp_path: Path) -> None:
+    """The built-in certified design paper-case1-tuned: a 2-trial tune keeps its x0 and
+    returns a best.toml that a separate certify process certifies."""
+    out = tmp_path / "b"
+    res = run_cli("tune", "paper-case1-tuned", "--budget", "2", "--jobs", "1", "--out",
+                  str(out), "--quiet")
+    assert res.returncode == 0, res.stdout + res.stderr
+    cres = run_cli("certify", str(out / "best.toml"), "--out", str(tmp_path / "c"), "--quiet")
+    assert cres.returncode == 0, cres.stdout + cres.stderr
+    best = tomllib.loads((out / "best.toml").read_text())
+    assert best["x0"] == load_scenario("paper-case1-tuned").x0

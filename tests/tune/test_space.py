@@ -78,3 +78,12 @@ def test_a_space_without_free_dimension_is_bad_input() -> None:
                                        bounds=["gronwall"]))
     with pytest.raises(ScenarioError, match="nothing to tune"):
         SearchSpace(sc, FORMS)
+
+
+def test_default_space_holds_the_users_design() -> None:
+    # paper-case1-tuned: alpha = 0.999875 lies above the default range's 0.9999
+    sc = load_scenario("paper-case1-tuned")
+    space = SearchSpace(sc, FORMS)
+    start = space.start()
+    assert start is not None and start["alpha"] == sc.terminal.alpha
+    assert space.updates(start) == {}
