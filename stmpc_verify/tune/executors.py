@@ -72,7 +72,11 @@ class DaskExecutor:
     name = "dask"
 
     def __init__(self, address: str, timeout: float = DASK_CONNECT_TIMEOUT) -> None:
-        from distributed import Client
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ScenarioError("--dask-scheduler", "needs dask.distributed: pip install "
+                                "'stmpc-verify[dask]'") from None
 
         try:
             self.client = Client(address, timeout=timeout, set_as_default=False)

@@ -193,6 +193,10 @@ def run_tune(scenario: Scenario, out: Path, *, budget: int, jobs: int = 1,
     mode = "maximise-eta" if maximise_eta else "design"
     space = make_space(scenario)
     spec = space.spec
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        raise ScenarioError("tune", "needs optuna: pip install 'stmpc-verify[tune]'") from None
     executor = make_executor(jobs, dask_scheduler)  # an unreachable scheduler fails here
     t0 = time.perf_counter()
     notes: list[str] = []
@@ -250,7 +254,7 @@ def run_tune(scenario: Scenario, out: Path, *, budget: int, jobs: int = 1,
                 new += 1
                 if progress is not None:
                     progress(_progress_data(study, budget, keys, mode, t0, new, remaining))
-    except KeyboardInterrupt:
+    except BaseException:  # Ctrl-C, bad storage, a worker's bug: stop the workers, re-raise
         executor.close(cancel=True)
         raise
     executor.close()
