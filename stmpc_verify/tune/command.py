@@ -151,6 +151,10 @@ def _run(args: argparse.Namespace) -> int:
           f"({'eta_max' if run.mode == 'maximise-eta' else 'at the declared eta'}); "
           f"Pareto front: {data['pareto']}")
     print(f"best: {data['best_note']}")
+    med = data["stage_seconds_median"]
+    if med:
+        print("median seconds per trial by stage: "
+              + ", ".join(f"{k} {v:.2f}" for k, v in med.items()))
     if code != EXIT_OK:
         print("limiting checks:")
         for line in data["limiting_lines"]:

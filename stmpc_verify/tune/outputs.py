@@ -143,6 +143,10 @@ def _md(run: TuneRun, rows: list[dict[str, Any]], front: list[int], best: dict |
         lines += ["x0, plant, reference and disturbance bound are the scenario's "
                   "(not searched).", ""]
     lines += [f"**Best:** {best_note}", ""]
+    med = _stage_medians(rows)
+    if med:
+        lines += ["Median seconds per trial by stage: "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in med.items()) + ".", ""]
     if lim_lines:
         lines += ["## What limits the design (required checks failed)", ""]
         lines += [f"- {s}" for s in lim_lines] + [""]

@@ -67,14 +67,16 @@ def test_killed_tune_resumes_keeping_every_trial_and_best_certifies(tmp_path: Pa
     before = {n: p for n, (s, p) in _trials(out / "study.db").items() if s == "COMPLETE"}
     assert 1 <= len(before) < 8
     assert not (out / "pareto.json").exists()  # the killed run wrote no result
-    res = run_cli("tune", TOY, "--budget", str(len(before) + 1), "--jobs", "1", "--out",
+    # resumed on two local worker processes
+    res = run_cli("tune", TOY, "--budget", str(len(before) + 2), "--jobs", "2", "--out",
                   str(out), "--resume", "--seed", "1")
     assert res.returncode == 0, res.stdout + res.stderr
     after = {n: p for n, (s, p) in _trials(out / "study.db").items() if s == "COMPLETE"}
     assert all(after.get(n) == p for n, p in before.items())  # kept, unchanged
-    assert len(after) == len(before) + 1
+    assert len(after) == len(before) + 2
     data = json.loads((out / "pareto.json").read_text())
     assert {t["number"] for t in data["trials"]} == set(after)
+    assert data["executor"] == "local" and data["workers"] == 2
     for name in ("best.toml", "best.json", "pareto.md", "pareto.png"):
         assert (out / name).exists(), name
     # a separate certify process on best.toml says certified
