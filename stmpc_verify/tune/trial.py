@@ -60,12 +60,18 @@ def failed_required(cert: Any) -> list[dict[str, Any]]:
         if c is None:
             out.append({"id": cid, "verdict": "missing", "margin": None, "value": None,
                         "threshold": None, "sense": None, "note": "not evaluated"})
+        elif c.verdict == "inconclusive" and "fail-fast" in (c.note or ""):
+            continue  # not computed: an earlier stage already failed (certify fail_fast)
         elif c.verdict != "holds" or c.evidence is None \
                 or c.evidence.rank < _rank(required[cid]):
             out.append({"id": cid, "verdict": c.verdict if c.verdict != "holds"
                         else "holds-weakly", "margin": c.margin, "value": c.value,
                         "threshold": c.threshold, "sense": c.sense,
                         "note": (c.note or "")[:200]})
+    if not out and cert.verdict != "certified":  # never let an uncertified design pass
+        out.append({"id": "verdict", "verdict": cert.verdict, "margin": None, "value": None,
+                    "threshold": None, "sense": None,
+                    "note": "; ".join(cert.verdict_reasons)[:200]})
     return out
 
 
@@ -148,7 +154,8 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
                             "value": None, "threshold": None, "sense": None,
                             "note": str(exc)[:200]}])
         return _finish(res, mode, times, t0)
-    times.update({f"certify.{k}": float(v) for k, v in cert.timings.items() if k != "total"})
+    stage_times = getattr(cert, "stage_times", None) or cert.timings
+    times.update({f"certify.{k}": float(v) for k, v in stage_times.items() if k != "total"})
     res["verdict"] = cert.verdict
     q = cert.quantities
     from ..design import Design

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import pytest
 
 from stmpc_verify.tune import outputs
-from stmpc_verify.tune.trial import constraint_value
+from stmpc_verify.tune.trial import constraint_value, failed_required
 
 
 def _row(n: int, solves: float, rmse: float, dmin: float, feasible: bool = True) -> dict:
@@ -57,3 +59,28 @@ def test_constraint_is_zero_only_without_failures() -> None:
     f = [{"margin": -1.0, "threshold": 1.0}]
     assert 1.0 < constraint_value(f) < 2.0
     assert constraint_value(f + f) > constraint_value(f)
+
+
+def _check(cid: str, verdict: str, note: str = "", margin: float | None = None):  # noqa: ANN202
+    from stmpc_verify.certificate import Evidence
+
+    return SimpleNamespace(id=cid, verdict=verdict, note=note, margin=margin, value=None,
+                           threshold=None, sense="<=", evidence=Evidence.SOUND)
+
+
+def _cert(verdict: str, checks: list) -> SimpleNamespace:
+    return SimpleNamespace(verdict=verdict, verdict_reasons=["H5.toolkit: fails"],
+                           checks=checks,
+                           solver_settings={"required": {c.id: "sound" for c in checks}})
+
+
+def test_failed_required_skips_not_computed_but_never_passes_an_uncertified_design() -> None:
+    c = _cert("not-certified", [_check("H5.toolkit", "fails", margin=-3.0),
+                                _check("theorem1.consistent", "inconclusive",
+                                       note="not computed: fail-fast")])
+    assert [f["id"] for f in failed_required(c)] == ["H5.toolkit"]
+    # every failing check hidden (e.g. all marked not computed): still infeasible
+    c = _cert("inconclusive", [_check("A", "inconclusive", note="not computed: fail-fast")])
+    f = failed_required(c)
+    assert f and constraint_value(f) > 0
+    assert failed_required(_cert("certified", [_check("A", "holds")])) == []
