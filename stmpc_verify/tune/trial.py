@@ -160,12 +160,12 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
     q = cert.quantities
     from ..design import Design
 
-    design = Design.from_data(q["design"])
+    design = Design.from_data(q["design"]) if "design" in q else None
     res["failed"] = failed_required(cert)
     eta_max = q.get("eta_max")
     res["eta_max"] = eta_max
     res["eta_max_blockers"] = list(q.get("eta_max_blockers") or [])
-    res["delta_min"] = float(design.delta_min)
+    res["delta_min"] = None if design is None else float(design.delta_min)
     if mode == "maximise-eta":
         # what blocks every eta: the certificate's eta_max blockers (not the eta checks)
         res["failed_at_declared_eta"] = [f["id"] for f in res["failed"]]
@@ -183,7 +183,7 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
             res["certificate"] = cert.to_data()
         return _finish(res, mode, times, t0)
     res["constraint"] = constraint_value(res["failed"])
-    if cert.verdict == "certified":
+    if cert.verdict == "certified" and design is not None:
         t1 = time.perf_counter()
         try:
             from ..simulate import simulate
