@@ -25,7 +25,18 @@ EXIT_INTERNAL = 3
 
 
 def finish(run: TuneRun) -> tuple[int, dict[str, Any]]:
-    """Choose the best trial, write every output; ``(exit status, pareto data)``."""
+    """Choose the best trial and write every output of ``run`` (docs/tune.md §6).
+
+    Parameters
+    ----------
+    run : TuneRun
+        A finished (or resumed and finished) run.
+
+    Returns
+    -------
+    tuple of (int, dict)
+        The exit status (0 a certified design was found, 1 none) and the ``pareto.json`` data.
+    """
     from ..certificate import Certificate
     from ..scenario import scenario_from_data
 

@@ -177,6 +177,11 @@ def run_tune(scenario: Scenario, out: Path, *, budget: int, jobs: int = 1,
     progress : callable, optional
         Called with a dict after every finished trial.
 
+    Returns
+    -------
+    TuneRun
+        The study (every finished trial in its storage), the space and the run's context.
+
     Raises
     ------
     ScenarioError
