@@ -10,8 +10,9 @@ numpy Generator) are evaluated by the tune's own trial function
 (:func:`stmpc_verify.tune.trial.evaluate`) on: ``local-1`` (one worker process), ``local-N``
 (N worker processes) and ``dask-N`` (a ``dask.distributed.LocalCluster`` with N worker
 processes, one thread each). Every executor is warmed up first (one trial per worker: imports
-and CasADi code generation are not timed), then ``--repeats`` timed batches of ``--trials``
-trials each. Prints the median trials/s per executor, the parallel efficiency
+and CasADi code generation are not timed), then ``--repeats`` rounds in which each executor
+in turn evaluates one timed batch of ``--trials`` trials (interleaved, so that a change of
+load on a shared machine hits all executors alike). Prints the median trials/s per executor, the parallel efficiency
 ``tps(local-N) / (N tps(local-1))`` (goal >= 0.8 at N = 2) and the Dask overhead
 ``tps(local-N) / tps(dask-N) - 1`` (goal < 10 %). On a machine shared with other jobs the
 efficiency is bounded by the free cores; the load average is printed beside the table.
@@ -64,11 +65,6 @@ def _batch(ex: Any, base: dict, updates: list[dict]) -> float:
     return time.perf_counter() - t0
 
 
-def _measure(ex: Any, base: dict, updates: list[dict], repeats: int) -> list[float]:
-    _batch(ex, base, updates[:ex.workers])  # warm-up: imports, code generation
-    return [len(updates) / _batch(ex, base, updates) for _ in range(repeats)]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", default="tests/data/toy-tune.toml")
@@ -83,22 +79,25 @@ def main() -> None:
     pts = _points(space, args.trials, args.seed)
     updates = [space.updates(p) for p in pts]
     base = sc.to_data()
-    tps: dict[str, list[float]] = {}
-    for jobs in (1, args.workers):
-        ex = LocalExecutor(jobs)
-        try:
-            tps[f"local-{jobs}"] = _measure(ex, base, updates, args.repeats)
-        finally:
-            ex.close()
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=50) as cluster:
-        ex = DaskExecutor(cluster.scheduler_address)
-        try:
-            tps[f"dask-{args.workers}"] = _measure(ex, base, updates, args.repeats)
-        finally:
+    # all executors alive at once; repeats interleaved (round robin) so that a change of
+    # the machine's load affects every executor alike
+    cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=50)
+    exs = {"local-1": LocalExecutor(1), f"local-{args.workers}": LocalExecutor(args.workers),
+           f"dask-{args.workers}": DaskExecutor(cluster.scheduler_address)}
+    tps: dict[str, list[float]] = {k: [] for k in exs}
+    try:
+        for ex in exs.values():
+            _batch(ex, base, updates[:ex.workers])  # warm-up: imports, code generation
+        for _ in range(args.repeats):
+            for k, ex in exs.items():
+                tps[k].append(len(updates) / _batch(ex, base, updates))
+    finally:
+        for ex in exs.values():
             ex.close()
+        cluster.close()
     med = {k: statistics.median(v) for k, v in tps.items()}
     n = args.workers
     print(f"scenario {sc.name}, {args.trials} trials x {args.repeats} repeats, seed {args.seed}, "
