@@ -12,7 +12,8 @@ numpy Generator) are evaluated by the tune's own trial function
 processes, one thread each). Every executor is warmed up first (one trial per worker: imports
 and CasADi code generation are not timed), then ``--repeats`` rounds in which each executor
 in turn evaluates one timed batch of ``--trials`` trials (interleaved, so that a change of
-load on a shared machine hits all executors alike). Prints the median trials/s per executor, the parallel efficiency
+load on a shared machine hits all executors alike). Prints the median trials/s per executor,
+the parallel efficiency
 ``tps(local-N) / (N tps(local-1))`` (goal >= 0.8 at N = 2) and the Dask overhead
 ``tps(local-N) / tps(dask-N) - 1`` (goal < 10 %). On a machine shared with other jobs the
 efficiency is bounded by the free cores; the load average is printed beside the table.
