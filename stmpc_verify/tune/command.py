@@ -73,8 +73,32 @@ def finish(run: TuneRun) -> tuple[int, dict[str, Any]]:
                     f"({s.get('solves_before_Xr')} before X_r), position RMSE "
                     f"{o['position_rmse']:.4g} m, delta_min {o['delta_min']:.4g} s, "
                     f"certified at eta = {scen.disturbance.eta:g}")
+    if best is None:
+        note += _closest(run, rows)
     data = write_outputs(run, cert, scen, best, note)
     return (EXIT_OK if best is not None else EXIT_NOT_CERTIFIED), data
+
+
+def _closest(run: TuneRun, rows: list[dict[str, Any]]) -> str:
+    """No certified design: certify the trial closest to feasibility (smallest constraint
+    value) again in full and write ``closest.toml`` / ``closest.json`` (what limits it)."""
+    from ..certify import certify
+    from ..io import atomic_write_text
+    from ..scenario import scenario_from_data
+
+    cands = [r for r in rows if (run.out / "trials" / f"{r['number']:04d}-scenario.json")
+             .exists() and r.get("error") is None]
+    if not cands:
+        return ""
+    r = min(cands, key=lambda r: (r.get("constraint", 1e9), r["number"]))
+    sc = scenario_from_data(json.loads(
+        (run.out / "trials" / f"{r['number']:04d}-scenario.json").read_text()))
+    cert = certify(sc)
+    atomic_write_text(run.out / "closest.toml", sc.to_toml())
+    atomic_write_text(run.out / "closest.json", cert.to_json())
+    fails = ", ".join(f["id"] for f in r.get("failed") or [])
+    return (f"; closest to certified: trial {r['number']} (fails {fails}; closest.toml, "
+            f"closest.json: {cert.verdict})")
 
 
 class _Progress:
