@@ -146,3 +146,20 @@ def test_tune_builtin_scenario_best_certifies(tmp_path: Path) -> None:
     assert cres.returncode == 0, cres.stdout + cres.stderr
     best = tomllib.loads((out / "best.toml").read_text())
     assert best["x0"] == load_scenario("paper-case1-tuned").x0
+
+
+def test_maximise_eta_declares_half_eta_max_and_certifies(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "e"
+    code = cli.main(["tune", TOY, "--maximise-eta", "--budget", "2", "--jobs", "1", "--out",
+                     str(out), "--quiet"])
+    stdout = capsys.readouterr().out
+    assert code == 0, stdout
+    data = json.loads((out / "pareto.json").read_text())
+    best = next(t for t in data["trials"] if t["number"] == data["best"])
+    sc = tomllib.loads((out / "best.toml").read_text())
+    assert sc["disturbance"]["eta"] == pytest.approx(0.5 * best["eta_max"], rel=1e-12)
+    assert sc["assumptions"]["disturbance.eta"].startswith("OPENED")
+    assert sc["x0"] == tomllib.loads((ROOT / TOY).read_text())["x0"]
+    assert json.loads((out / "best.json").read_text())["verdict"] == "certified"
+    assert all(t["eta_max"] <= best["eta_max"] for t in data["trials"] if t["feasible"])
