@@ -147,7 +147,8 @@ def _requeue_unfinished(study: Any) -> list[int]:
     lost = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
     for t in lost:
         study.tell(t.number, state=TrialState.FAIL)
-        study.enqueue_trial(dict(t.params), user_attrs={"requeued_from": t.number})
+        keep = {k: v for k, v in t.user_attrs.items() if k == "start"}
+        study.enqueue_trial(dict(t.params), user_attrs={**keep, "requeued_from": t.number})
     return [t.number for t in lost]
 
 
