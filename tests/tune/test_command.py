@@ -163,3 +163,24 @@ def test_maximise_eta_declares_half_eta_max_and_certifies(tmp_path: Path,
     assert sc["x0"] == tomllib.loads((ROOT / TOY).read_text())["x0"]
     assert json.loads((out / "best.json").read_text())["verdict"] == "certified"
     assert all(t["eta_max"] <= best["eta_max"] for t in data["trials"] if t["feasible"])
+
+
+def test_no_certified_design_exits_1_with_the_limiting_checks(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    # a Lipschitz box far too small for the initial error: lipschitz.set fails in every trial
+    text = (ROOT / TOY).read_text().replace("box_halfwidth = [2.0, 2.0, 2.0, 2.0]",
+                                            "box_halfwidth = [0.01, 0.01, 0.01, 0.01]")
+    path = tmp_path / "tight.toml"
+    path.write_text(text)
+    out = tmp_path / "n"
+    code = cli.main(["tune", str(path), "--budget", "1", "--jobs", "1", "--out", str(out),
+                     "--quiet"])
+    stdout = capsys.readouterr().out
+    assert code == 1, stdout
+    assert "limiting checks:" in stdout and "lipschitz.set" in stdout
+    assert not (out / "best.toml").exists()
+    data = json.loads((out / "pareto.json").read_text())
+    assert data["best"] is None and data["n_feasible"] == 0
+    lim = {a["id"]: a for a in data["limiting"]}
+    assert lim["lipschitz.set"]["trials"] == 1
+    assert json.loads((out / "closest.json").read_text())["verdict"] != "certified"
