@@ -30,7 +30,7 @@ DESIGN_OBJECTIVES = (("ocp_solves", "minimize"), ("position_rmse", "minimize"),
 ETA_OBJECTIVES = (("log10_eta_max", "maximize"),)
 #: Trial-result keys kept in the storage (the certificate goes to DIR/trials/).
 KEPT = ("feasible", "constraint", "objectives", "failed", "failed_at_declared_eta", "error",
-        "verdict", "eta_max",
+        "verdict", "eta_max", "eta_max_closed_form",
         "eta_max_blockers", "delta_min", "summary", "stage_times", "seconds")
 
 ProgressFn = Callable[[dict[str, Any]], None]

@@ -170,6 +170,14 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
         # what blocks every eta: the certificate's eta_max blockers (not the eta checks)
         res["failed_at_declared_eta"] = [f["id"] for f in res["failed"]]
         blockers = set(res["eta_max_blockers"])
+        res["eta_max_closed_form"] = q.get("eta_max_closed_form")
+        if res["eta_max_closed_form"] is None and "closed_form_inputs" in q:
+            # the eta-dependent checks fail at every eta: they limit too
+            for f in res["failed"]:
+                if f["id"] not in blockers:
+                    blockers.add(f["id"])
+                    f["note"] = ("fails at every eta (no eta_max of the closed forms); "
+                                 + f.get("note", "")).rstrip("; ")
         res["failed"] = [f for f in res["failed"] if f["id"] in blockers] + [
             {"id": b, "verdict": "blocks", "margin": None, "value": None, "threshold": None,
              "sense": None, "note": b} for b in res["eta_max_blockers"]
