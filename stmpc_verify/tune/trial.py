@@ -109,6 +109,37 @@ def apply_updates(data: dict[str, Any], updates: dict[str, Any]) -> dict[str, An
     return out
 
 
+def eta_limiting(failed: list[dict[str, Any]], blockers: list[str], *, no_eta: bool
+                 ) -> list[dict[str, Any]]:
+    """What keeps a design from any certifiable eta (``--maximise-eta``).
+
+    Parameters
+    ----------
+    failed : list of dict
+        Required checks failing at the declared eta (:func:`failed_required`).
+    blockers : list of str
+        The certificate's ``eta_max_blockers`` (checks, or reasons, independent of eta).
+    no_eta : bool
+        The eta-dependent closed forms hold at no eta (``eta_max_closed_form`` is None).
+
+    Returns
+    -------
+    list of dict
+        The blockers, plus, with ``no_eta``, every failed eta-dependent check (noted).
+    """
+    keep = set(blockers)
+    out = []
+    for f in failed:
+        if f["id"] in keep:
+            out.append(f)
+        elif no_eta:
+            out.append({**f, "note": "fails at every eta (no eta_max of the closed forms)"})
+    seen = {f["id"] for f in out}
+    out += [{"id": b, "verdict": "blocks", "margin": None, "value": None, "threshold": None,
+             "sense": None, "note": b} for b in blockers if b not in seen]
+    return out
+
+
 def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[str, Any]:
     """Certify (and for survivors simulate) one trial design.
 
@@ -169,19 +200,10 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
     if mode == "maximise-eta":
         # what blocks every eta: the certificate's eta_max blockers (not the eta checks)
         res["failed_at_declared_eta"] = [f["id"] for f in res["failed"]]
-        blockers = set(res["eta_max_blockers"])
         res["eta_max_closed_form"] = q.get("eta_max_closed_form")
-        if res["eta_max_closed_form"] is None and "closed_form_inputs" in q:
-            # the eta-dependent checks fail at every eta: they limit too
-            for f in res["failed"]:
-                if f["id"] not in blockers:
-                    blockers.add(f["id"])
-                    f["note"] = ("fails at every eta (no eta_max of the closed forms); "
-                                 + f.get("note", "")).rstrip("; ")
-        res["failed"] = [f for f in res["failed"] if f["id"] in blockers] + [
-            {"id": b, "verdict": "blocks", "margin": None, "value": None, "threshold": None,
-             "sense": None, "note": b} for b in res["eta_max_blockers"]
-            if b not in {f["id"] for f in res["failed"]}]
+        res["failed"] = eta_limiting(res["failed"], res["eta_max_blockers"],
+                                     no_eta=res["eta_max_closed_form"] is None
+                                     and "closed_form_inputs" in q)
         ok = eta_max is not None and eta_max > 0
         res["constraint"] = 0.0 if ok else constraint_value(res["failed"]) or 1.0
         res["feasible"] = ok

@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import pytest
 
 from stmpc_verify.tune import outputs
-from stmpc_verify.tune.trial import constraint_value, failed_required
+from stmpc_verify.tune.trial import constraint_value, eta_limiting, failed_required
 
 
 def _row(n: int, solves: float, rmse: float, dmin: float, feasible: bool = True) -> dict:
@@ -84,3 +84,19 @@ def test_failed_required_skips_not_computed_but_never_passes_an_uncertified_desi
     f = failed_required(c)
     assert f and constraint_value(f) > 0
     assert failed_required(_cert("certified", [_check("A", "holds")])) == []
+
+
+def _f(cid: str) -> dict:
+    return {"id": cid, "verdict": "fails", "margin": -1.0, "value": 2.0, "threshold": 1.0,
+            "sense": "<=", "note": ""}
+
+
+def test_eta_limiting_adds_the_eta_checks_only_when_no_eta_is_certifiable() -> None:
+    failed = [_f("H5.toolkit"), _f("A3.sharp")]
+    ids = [f["id"] for f in eta_limiting(failed, ["H5.toolkit"], no_eta=False)]
+    assert ids == ["H5.toolkit"]  # A3 fails at the declared eta only: a smaller eta fixes it
+    out = eta_limiting(failed, ["H5.toolkit", "L evidence below worst-case-search"],
+                       no_eta=True)
+    assert [f["id"] for f in out] == ["H5.toolkit", "A3.sharp",
+                                      "L evidence below worst-case-search"]
+    assert "every eta" in out[1]["note"]
