@@ -9,8 +9,8 @@ The same fixed trial points (drawn once from the scenario's search space with a 
 numpy Generator) are evaluated by the tune's own trial function
 (:func:`stmpc_verify.tune.trial.evaluate`) on: ``local-1`` (one worker process), ``local-N``
 (N worker processes) and ``dask-N`` (a ``dask.distributed.LocalCluster`` with N worker
-processes, one thread each). Every executor is warmed up first (one trial per worker: imports
-and CasADi code generation are not timed), then ``--repeats`` rounds in which each executor
+processes, one thread each). Every executor is warmed up first (one untimed batch: imports and
+CasADi code generation are not timed), then ``--repeats`` rounds in which each executor
 in turn evaluates one timed batch of ``--trials`` trials (interleaved, so that a change of
 load on a shared machine hits all executors alike). Prints the median trials/s per executor,
 the parallel efficiency
@@ -91,7 +91,7 @@ def main() -> None:
     tps: dict[str, list[float]] = {k: [] for k in exs}
     try:
         for ex in exs.values():
-            _batch(ex, base, updates[:ex.workers])  # warm-up: imports, code generation
+            _batch(ex, base, updates)  # warm-up on every worker: imports, code generation
         for _ in range(args.repeats):
             for k, ex in exs.items():
                 tps[k].append(len(updates) / _batch(ex, base, updates))

@@ -39,6 +39,12 @@ class SerialExecutor:
         pass
 
 
+def _warm_worker() -> None:
+    """Import the trial's modules once when a worker process starts."""
+    from ..certify import certify  # noqa: F401
+    from ..simulate import simulate  # noqa: F401
+
+
 class LocalExecutor:
     """``jobs`` worker processes (``spawn``: no forked CasADi/IPOPT state)."""
 
@@ -46,7 +52,7 @@ class LocalExecutor:
 
     def __init__(self, jobs: int) -> None:
         self.workers = jobs
-        self.pool = cf.ProcessPoolExecutor(max_workers=jobs,
+        self.pool = cf.ProcessPoolExecutor(max_workers=jobs, initializer=_warm_worker,
                                            mp_context=multiprocessing.get_context("spawn"))
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
