@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
+import os
 from collections.abc import Callable
 from typing import Any
 
 from ..errors import ScenarioError
 
+#: Thread-count variables set to 1 for local worker processes (inherited at spawn).
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: Seconds to wait for a Dask scheduler before calling its address bad input.
 DASK_CONNECT_TIMEOUT = 3.0
 
@@ -52,6 +55,10 @@ class LocalExecutor:
 
     def __init__(self, jobs: int) -> None:
         self.workers = jobs
+        # one BLAS/OpenMP thread per worker process (as dask's nanny does), unless the user
+        # set them: N processes x N threads would oversubscribe the cores
+        for var in THREAD_VARS:
+            os.environ.setdefault(var, "1")
         self.pool = cf.ProcessPoolExecutor(max_workers=jobs, initializer=_warm_worker,
                                            mp_context=multiprocessing.get_context("spawn"))
 
