@@ -25,7 +25,11 @@ def closed_forms(problem: Problem, design: Design, fc: dict[str, Any],
         lam_max_QP=fc["lam_max_QP"], wbar_unit=fc["wbar_unit"], wneed_unit=fc["wneed_unit"],
         bound=design.bound, lhs_taus=lhs.get("taus"), lhs=lhs.get("lhs"),
         lhs_samples=lhs.get("solved"), lhs_seed=lhs.get("seed"),
-        lhs_reason=lhs.get("reason", ""), delta_s=problem.scenario.trigger.sampling_period)
+        lhs_reason=lhs.get("reason", ""), delta_s=problem.scenario.trigger.sampling_period,
+        mu=design.mu,
+        mu_label=str(data.quantities.get("lipschitz", {}).get("used_mu", {}).get("source", "")),
+        mu_evidence=(None if design.mu_evidence is None
+                     else Evidence(design.mu_evidence.check_level)))
     checks = closed_form_checks(inp)
     if problem.scenario.trigger.threshold == "time-varying":
         checks = [_not_for_time_varying(c) for c in checks]
@@ -73,10 +77,20 @@ def inputs_from_data(d: dict[str, Any]) -> ClosedFormInputs:
     """
     kw = dict(d)
     kw["L_evidence"] = Evidence(kw["L_evidence"])
+    if kw.get("mu_evidence") is not None:
+        kw["mu_evidence"] = Evidence(kw["mu_evidence"])
     for k in ("lhs_taus", "lhs"):
         if kw.get(k) is not None:
             kw[k] = np.asarray(kw[k], float)
     return ClosedFormInputs(**kw)
+
+
+def x0_error_P(problem: Problem, design: Design) -> float:
+    """``||x0 - x_d(0)||_P`` in the design's frame (``<= r``: x0 starts inside X_r, the
+    report warns that the OCP is then never solved)."""
+    xd0 = np.asarray(problem.reference.state(0.0), float)
+    e = design.to_frame(problem, problem.error(problem.x0, 0.0), xd0)
+    return float(np.sqrt(max(float(e @ design.P @ e), 0.0)))
 
 
 def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
@@ -89,6 +103,10 @@ def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
         "c": inp.c, "c_star": inp.c_star,
         "eig_P": np.linalg.eigvalsh(design.P).tolist(),
         "state_names": list(problem.model.state_names),
+        "state_units": list(problem.model.state_units),
+        "input_names": list(problem.model.input_names),
+        "input_units": list(problem.model.input_units),
+        "x0_error_P": x0_error_P(problem, design),
         "eig_Q": np.linalg.eigvalsh(problem.Q).tolist(),
         "paper_P": None if problem.P_given is None else problem.P_given.tolist(),
         "delta_min": {k: {"value": finite_or_none(v), "capped": finite_or_none(min(v, problem.T))}

@@ -13,10 +13,14 @@ from ..certificate import Check
 from ..conditions import (
     lipschitz_paper_value,
     lipschitz_validity,
+    lognorm_segment,
+    lognorm_validity,
     operating_set_containment,
     reachable_radius,
 )
 from ..design import ConstantEvidence, Design
+from ..errors import ScenarioError
+from ..offline.design import paper_constant
 from ..problem import Problem
 from .common import StageData, rounded
 
@@ -37,10 +41,7 @@ def lipschitz_report(problem: Problem, term: Any, seed: int, data: StageData
 
     sc = problem.scenario
     rep = lipschitz_constants(problem, term.P, term.frame, seed=seed)
-    if sc.lipschitz.use == "paper":
-        L, ev, source = float(sc.lipschitz.paper_value), ConstantEvidence.PAPER, "paper"  # type: ignore[arg-type]
-    else:
-        L, ev, source = trigger_constant_from_report(rep, term.frame)
+    L, ev, source = paper_constant(problem) or trigger_constant_from_report(rep, term.frame)
     lip: dict[str, Any] = {}
     for q in ("l2", "LP", "mu"):
         lip[q] = {}
@@ -64,10 +65,34 @@ def lipschitz_report(problem: Problem, term: Any, seed: int, data: StageData
     data.checks.append(lipschitz_validity(L=L, source=source, sampled_max=smp.value,
                                           sound=snd.value, samples=smp.samples,
                                           seed=smp.seed))
+    if sc.trigger.bound == "lognorm":
+        _lognorm_checks(problem, rep, term.frame, data)
     if sc.lipschitz.paper_value is not None:
         data.checks.append(lipschitz_paper_value(l_f=float(sc.lipschitz.paper_value),
                                                  sampled_max=smp.value, sound=snd.value))
     return L, ev, source, rep
+
+
+def _lognorm_checks(problem: Problem, rep: Any, frame: str, data: StageData) -> None:
+    """``mu`` of the ``lognorm`` form (docs/bound-forms.md §1) and its check (C1); recorded
+    as ``quantities.lipschitz.used_mu`` (read by the design assembly)."""
+    from ..lipschitz import lognorm_from_report
+
+    if problem.scenario.lipschitz.use == "paper":
+        raise ScenarioError("trigger.bound", "'lognorm' needs a computed mu; the paper gives "
+                            "none (set lipschitz.use = 'computed')")
+    mu, ev, src = lognorm_from_report(rep, frame)
+    data.quantities["lipschitz"]["used_mu"] = {"value": mu, "source": src,
+                                               "evidence": ev.value}
+    smp, snd = rep.get("mu", "sampled", "set"), rep.get("mu", "sound", "set")
+    data.checks.append(lognorm_validity(mu=mu, source=src, sampled_max=smp.value,
+                                        sound=snd.value, samples=smp.samples, seed=smp.seed))
+
+
+def segment_check(rep: Any, set_check: Check) -> Check:
+    """``lipschitz.segment`` (docs/bound-forms.md §1, (C2)) from the set's kind and
+    ``lipschitz.set``."""
+    return lognorm_segment(kind=rep.operating_set["kind"], set_check=set_check)
 
 
 def _has(rep: Any, q: str, m: str) -> bool:

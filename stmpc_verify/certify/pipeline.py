@@ -27,9 +27,6 @@ The shipped audit is :mod:`stmpc_verify.certify.audit`, the ``eta_max`` search a
 from __future__ import annotations
 
 import platform
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
 
@@ -45,14 +42,16 @@ from ..conditions import h5_initial_feasibility, lyapunov_region
 from ..errors import ScenarioError, SolverError
 from ..offline.design import design_from_terminal
 from ..problem import build
+from ..progress import ProgressCallback
+from ..progress import Stages as _Stages
 from ..scenario import Scenario, load_scenario
 from .closed_forms import closed_forms, quantities
 from .common import THEOREM1_SAMPLES, VERSIONED, StageData, seeds
 from .eta_search import eta_and_map
 from .h5_stage import h5_checks
-from .lipschitz_stage import lipschitz_report, set_containment
+from .lipschitz_stage import lipschitz_report, segment_check, set_containment
 from .region_stage import h4_check, region_checks, structural_check
-from .terminal_stage import frame_constants, terminal_ingredients
+from .terminal_stage import frame_constants, sdp_settings, terminal_ingredients
 from .theorem1_stage import theorem1_lhs
 
 
@@ -67,28 +66,12 @@ def versions() -> dict[str, str]:
     return out
 
 
-#: ``progress(stage, text, seconds)``: ``seconds`` is ``None`` when the stage starts.
-ProgressFn = Callable[[str, str, "float | None"], None]
+#: ``progress(stage, text, seconds)``: ``seconds`` is ``None`` when the stage starts (the
+#: timer is :class:`stmpc_verify.progress.Stages`, the display :class:`~stmpc_verify.progress.
+#: Progress`).
+ProgressFn = ProgressCallback
 
 FAIL_FAST_REASON = "not computed: fail-fast (an earlier stage failed a required check)"
-
-
-class _Stages:
-    """Times named stages and reports them to a progress callback."""
-
-    def __init__(self, progress: ProgressFn | None) -> None:
-        self.progress = progress
-        self.timings: dict[str, float] = {}
-
-    @contextmanager
-    def stage(self, name: str, text: str) -> Iterator[None]:
-        if self.progress is not None:
-            self.progress(name, text, None)
-        tic = time.perf_counter()
-        yield
-        self.timings[name] = time.perf_counter() - tic
-        if self.progress is not None:
-            self.progress(name, text, self.timings[name])
 
 
 class _FailFast(Exception):
@@ -137,7 +120,8 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
     s_region, s_h5, s_thm = seeds(seed, 3)
     data = StageData()
     design = None
-    inp = None
+    inp = probe_inp = fc = None
+    probe = StageData()
     bound = sc.trigger.bound
 
     def gate() -> None:
@@ -151,21 +135,28 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             term = terminal_ingredients(problem, data)
         with st.stage("lipschitz", "l2, L_P, mu: sampled, EVT, sound"):
             L, L_ev, L_source, rep = lipschitz_report(problem, term, seed, data)
-        design = design_from_terminal(problem, term, L, L_ev, L_source)
+        used_mu = data.quantities["lipschitz"].get("used_mu")
+        design = design_from_terminal(
+            problem, term, L, L_ev, L_source,
+            mu=None if used_mu is None else used_mu["value"],
+            mu_evidence=None if used_mu is None else used_mu["evidence"])
         data.checks.append(set_containment(problem, design, rep))
+        if bound == "lognorm":
+            data.checks.append(segment_check(rep, data.checks[-1]))
         with st.stage("frame", "eigenvalue bounds along the reference"):
             fc = frame_constants(problem, design)
+        gate()
         if fail_fast:
             # cheap first: the closed forms need no OCP (the Theorem-1 check, which needs one,
-            # is left out of this probe); a required one that fails stops the pipeline here
+            # is left out of this probe); a required one that fails stops the pipeline here,
+            # and the certificate then carries every check the probe evaluated
             with st.stage("closed-forms-probe", "closed forms before the OCP stages"):
-                probe = StageData()
-                closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON}, probe)
+                probe_inp = closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON},
+                                     probe)
             req = required_checks(bound)
-            early = [c for c in probe.checks if c.verdict == "fails" and c.id in req
-                     and not c.id.startswith("theorem1")]
-            if early:
-                data.checks.extend(early)
+            if any(c.verdict == "fails" and c.id in req for c in probe.checks
+                   if not c.id.startswith("theorem1")):
+                data.checks.extend(c for c in probe.checks if not c.id.startswith("theorem1"))
                 raise _FailFast
         gate()
         with st.stage("region", "Assumption 2 on X_r, structural check, H4"):
@@ -197,6 +188,17 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             inp = closed_forms(problem, design, fc, lhs, data)
             eta_and_map(problem, design, fc, inp, data, region_r)
     except _FailFast:
+        if inp is None and probe_inp is None and fc is not None:
+            # stopped before the probe: its closed forms are cheap and give the quantities
+            probe_inp = closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON}, probe)
+            data.checks.extend(c for c in probe.checks if not c.id.startswith("theorem1"))
+        if inp is None and probe_inp is not None:   # quantities of the design, no eta search
+            inp = probe_inp
+            data.quantities.setdefault("closed_form_inputs", probe.quantities.get(
+                "closed_form_inputs"))
+            data.quantities.update({"eta_max": None, "eta_max_closed_form": None,
+                                    "eta_max_per_check": {},
+                                    "eta_max_blockers": ["not computed: fail-fast"]})
         data.notes.append("fail-fast: stopped after a stage that failed a required check ("
                           + ", ".join(_required_failed(data, bound)) + ")")
         done = {c.id for c in data.checks}
@@ -216,6 +218,7 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
                          "terminal": sc.terminal.model_dump(mode="json"),
                          "lipschitz": sc.lipschitz.model_dump(mode="json"),
                          "trigger": sc.trigger.model_dump(mode="json"),
+                         "sdp": sdp_settings(term),
                          "theorem1_samples": THEOREM1_SAMPLES,
                          "fail_fast": fail_fast,
                          "required": {k: v.value for k, v in

@@ -12,7 +12,8 @@ methods: ``sampled`` (seeded maximum: a lower estimate), ``evt`` (Wood-Zhang rev
 estimate, :mod:`.sampled`) and ``sound`` (an upper bound by interval branch and bound,
 :mod:`.sound`), both over the declared set and along the reference.
 
-Public API: :func:`lipschitz_constants` and :func:`trigger_lipschitz`.
+Public API: :func:`lipschitz_constants`, :func:`trigger_lipschitz` and
+:func:`trigger_lognorm` (the ``mu`` of the ``lognorm`` bound form, docs/bound-forms.md §1).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from .sets import FRAMES, matrix_function, operating_set
 from .sound import sound_bounds
 
 __all__ = ["Estimate", "LipschitzReport", "lipschitz_constants", "trigger_lipschitz",
+           "trigger_lognorm",
            "METHODS", "QUANTITIES"]
 
 METHODS = ("sampled", "evt", "sound")
@@ -188,7 +190,8 @@ def lipschitz_constants(problem: Problem, P: np.ndarray, frame: str = "inertial"
         Sampling seed (default ``problem.scenario.seed``), recorded in every estimate.
     samples, subdivisions, max_boxes : int, optional
         Overrides of ``lipschitz.samples``, ``lipschitz.subdivisions`` and the sound budget
-        (:data:`MAX_BOXES_SET`; along the reference :data:`MAX_BOXES_REFERENCE`).
+        (``lipschitz.sound_boxes`` or :data:`MAX_BOXES_SET`; along the reference
+        :data:`MAX_BOXES_REFERENCE`).
     rtol : float
         Tightness at which the sound refinement stops.
 
@@ -284,8 +287,9 @@ def _compute(problem: Problem, wt, frame: str, methods: tuple[str, ...], seed: i
         except ValueError as exc:
             contract_error = str(exc)
         for scope, along in (("set", False), ("reference", True)):
+            default = lp.sound_boxes or MAX_BOXES_SET
             budget = (max_boxes if max_boxes is not None else
-                      (MAX_BOXES_SET if not along else MAX_BOXES_REFERENCE))
+                      (default if not along else MAX_BOXES_REFERENCE))
             est = _sound_estimates(problem, mf, oset, wt, along, scope, sample_sets[scope],
                                    subdiv, budget, rtol, contract_error)
             estimates += est
@@ -314,11 +318,15 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
     t = time.perf_counter()
     reason = contract_error
     res = None
+    # the lognorm form uses mu only: the refinement budget goes to mu (docs/bound-forms.md §1);
+    # l2 and L_P stay sound upper bounds on the same leaves, only looser
+    focus = ("mu",) if problem.scenario.trigger.bound == "lognorm" else None
     if reason is None:
         try:
             res = sound_bounds(problem, mf, oset, wt, along=along,
                                lower={q: float(smp.values[q].max()) for q in QUANTITIES},
-                               subdivisions=subdiv, max_boxes=budget, rtol=rtol)
+                               subdivisions=subdiv, max_boxes=budget, rtol=rtol,
+                               focus=focus)
         except UnsupportedOperationError as exc:
             reason = f"no sound interval rule: {exc}"
     secs = time.perf_counter() - t
@@ -406,4 +414,46 @@ def trigger_constant_from_report(rep: LipschitzReport, frame: str) -> TriggerCon
                                f"{snd.note}; frame {frame})")
     return TriggerConstant(float(smp.value), ConstantEvidence.SAMPLED,  # type: ignore[arg-type]
                            f"sampled maximum, NOT a bound (sound unavailable: "
+                           f"{snd.note}; frame {frame})")
+
+
+def trigger_lognorm(problem: Problem, P: np.ndarray, frame: str, *,
+                    seed: int | None = None) -> TriggerConstant:
+    """The one-sided Lipschitz constant ``mu`` the ``lognorm`` bound form uses: the sound
+    upper bound of ``sup mu_P(A)`` over the operating set (docs/bound-forms.md §1, (C1)), else
+    the EVT estimate (good fit) or the sampled maximum, labelled as **not** a bound.
+
+    ``A`` is the frame-corrected Jacobian of :mod:`.sets`; the operating set is a box, convex
+    in ``x`` at each ``t``, which the log-norm form of Lemma 1 needs for the segment between
+    ``x`` and ``x_hat`` (docs/bound-forms.md §1, (C2)).  Cached with
+    :func:`lipschitz_constants`.
+
+    Returns
+    -------
+    TriggerConstant
+        ``mu`` (either sign), its evidence and its label.
+    """
+    _check_frame(frame)
+    wt = weighting(P, problem.model.nx)
+    seed = problem.scenario.seed if seed is None else int(seed)
+    return lognorm_from_report(lipschitz_constants(problem, wt.P, frame, seed=seed), frame)
+
+
+def lognorm_from_report(rep: LipschitzReport, frame: str) -> TriggerConstant:
+    """``mu`` for the ``lognorm`` form from a computed report (see :func:`trigger_lognorm`)."""
+    snd = rep.get("mu", "sound", "set")
+    smp = rep.get("mu", "sampled", "set")
+    if snd.value is not None:
+        return TriggerConstant(
+            float(snd.value), ConstantEvidence.SOUND,
+            f"sound mu (interval branch and bound over the {rep.operating_set['kind']}, "
+            f"{snd.diagnostics.get('boxes_evaluated')} boxes, frame {frame}; sampled lower "
+            f"value {smp.value:.4g})")
+    evt = rep.get("mu", "evt", "set")
+    if evt.value is not None and evt.diagnostics.get("fit_ok"):
+        return TriggerConstant(float(evt.value), ConstantEvidence.EXTREME_VALUE,
+                               f"evt estimate of mu, NOT a bound (sound unavailable: "
+                               f"{snd.note}; frame {frame})")
+    return TriggerConstant(float(smp.value), ConstantEvidence.SAMPLED,  # type: ignore[arg-type]
+                           f"sampled maximum of mu, NOT a bound (sound unavailable: "
                            f"{snd.note}; frame {frame})")

@@ -22,6 +22,8 @@ from .outputs import ETA_FRACTION, best_row, trial_rows, write_outputs
 from .study import InternalTrialError, TuneRun, run_tune
 
 EXIT_INTERNAL = 3
+#: The untracked working folder of every command's default output (as certify's).
+WORK_DIR = Path("stmpc-verify-out")
 
 
 def finish(run: TuneRun) -> tuple[int, dict[str, Any]]:
@@ -153,7 +155,8 @@ def _cfg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--maximise-eta", action="store_true",
                    help="objective: the largest certifiable eta (eta_max)")
     p.add_argument("--seed", type=int, default=0, help="sampler seed (0)")
-    p.add_argument("--out", default=None, help="output folder (default tune-<scenario>)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default stmpc-verify-out/tune-<scenario>)")
     p.add_argument("--quiet", action="store_true", help="no progress, only the result")
 
 
@@ -166,7 +169,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
     sc = load_scenario(args.scenario)
-    out = Path(args.out or f"tune-{sc.name}")
+    out = Path(args.out) if args.out else WORK_DIR / f"tune-{sc.name}"
     try:
         with _Progress(args.quiet, args.budget) as prog:
             run = run_tune(sc, out, budget=args.budget, jobs=jobs,
