@@ -17,8 +17,11 @@ from .common import ETA_FLOOR, MAP_ETA, MAP_R, StageData, rounded
 from .region_stage import h4_check
 
 # -- stage 7: closed forms, eta_max, (r, eta) map ------------------------------------------------
-ETA_CHECKS = ("lemma1", "rule14.consistent", "lemma2", "A3.sharp", "H1.consistent",
-              "H2.consistent", "H3.consistent", "theorem1.consistent")
+#: Required checks that depend on eta (through w_bar and delta_min), each monotone in eta:
+#: eta_max is the largest eta at which all of them hold (docs/math.md §5.7). ``trigger.grid``
+#: is one of them (delta_min falls as eta grows).
+ETA_CHECKS = ("lemma1", "rule14.consistent", "lemma2", "trigger.grid", "A3.sharp",
+              "H1.consistent", "H2.consistent", "H3.consistent", "theorem1.consistent")
 
 
 def _eta_required(bound: str) -> list[str]:

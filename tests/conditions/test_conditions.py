@@ -438,3 +438,22 @@ def test_trigger_grid_check_and_flooring_reach_the_conditions() -> None:
     assert grid["trigger.grid"].verdict == "holds"
     coarse = {c.id: c for c in closed_form_checks(ClosedFormInputs(**base, delta_s=0.8))}
     assert coarse["trigger.grid"].verdict == "fails"
+
+
+def test_eta_max_counts_the_sensor_grid_as_eta_dependent():
+    """``trigger.grid`` (min(delta_min, T) >= delta_s) depends on eta through delta_min: it is
+    one of the checks eta_max is searched over, and at eta_max it holds. Oracle: the Gronwall
+    delta_min equals delta_s at w_bar = L theta / (e^{L delta_s} - 1)."""
+    from stmpc_verify.certify.eta_search import _eta_required
+
+    assert "trigger.grid" in _eta_required("gronwall")
+    delta_s = 0.01
+    inp = _inputs(delta_s=delta_s)
+    theta = (R_ - D_) * math.exp(-LF * T)
+    hand = LF * theta / math.expm1(LF * delta_s) / math.sqrt(0.1)
+    got = eta_max_closed_form(inp, ["trigger.grid"])
+    assert got == pytest.approx(hand, rel=1e-7)
+    at = {c.id: c for c in closed_form_checks(inp.at(eta=got))}
+    assert at["trigger.grid"].verdict == "holds"
+    above = {c.id: c for c in closed_form_checks(inp.at(eta=got * 1.01))}
+    assert above["trigger.grid"].verdict == "fails"
