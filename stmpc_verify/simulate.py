@@ -117,7 +117,9 @@ _ETA_DESIGNS: dict[tuple[int, int, float], tuple[Problem, Design, Design]] = {}
 
 def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
              duration: float | None = None, eta: float | None = None, seed: int | None = None,
-             backend: str | None = None, progress: ProgressFn | None = None) -> SimResult:
+             backend: str | None = None, progress: ProgressFn | None = None,
+             x0: np.ndarray | None = None, disturbance: Callable[[np.ndarray], Any] | None = None,
+             trace: list | None = None) -> SimResult:
     """Run one closed loop and return its log and summary.
 
     Parameters
@@ -138,6 +140,14 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
         OCP backend (default ``solver.backend``).
     progress : callable, optional
         ``progress(j, n)`` after each plant step.
+    x0 : array, optional
+        Initial state (default the scenario's ``x0``; used by the falsifier and ``--replay``).
+    disturbance : callable, optional
+        ``disturbance(ts) -> (nw, len(ts))`` replacing the scenario's profile (the caller
+        guarantees ``||G w|| <= eta``; :mod:`stmpc_verify.evidence` checks it).
+    trace : list, optional
+        Inspection hook: the controller appends its solves and sampling decisions
+        (:class:`stmpc_verify.controllers.RunContext`); the run itself is unchanged.
 
     Raises
     ------
@@ -164,14 +174,16 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     log.t[:] = ts
     log.x_d[:] = np.asarray(problem.reference.state(ts)).reshape(nx, n + 1).T
     log.u_d[:] = np.asarray(problem.reference.input(ts)).reshape(nu, n + 1).T
-    dist = problem.disturbance(seed_, eta_)
+    dist = problem.disturbance(seed_, eta_) if disturbance is None else disturbance
     log.w[:] = np.asarray(dist(ts)).reshape(nw, n + 1).T
 
     ctx = RunContext(problem=problem, design=design, log=log, h=h, m=m, s=s, n=n, backend=be,
-                     soft_fallback=bool(sc.solver.soft))
+                     soft_fallback=bool(sc.solver.soft), trace=trace)
     ctrl = make_controller(controller, ctx)
     plant = problem.plant_step
-    x = np.array(problem.x0, float)
+    x = np.array(problem.x0 if x0 is None else x0, float).ravel()
+    if x.shape != (nx,) or not np.all(np.isfinite(x)):
+        raise ScenarioError("x0", f"must be {nx} finite numbers")
     for j in range(n):
         log.x[j] = x
         u = np.asarray(ctrl.act(j, x), float)

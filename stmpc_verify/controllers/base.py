@@ -73,6 +73,9 @@ class RunContext:
     n: int
     backend: str
     soft_fallback: bool
+    #: Inspection hook: when a list, controllers append one dict per solve and per sampling
+    #: decision (read by :mod:`stmpc_verify.evidence`; it never changes what they do).
+    trace: list | None = None
     _ocps: dict[bool, OCP] = field(default_factory=dict, repr=False)
 
     def ocp(self, soft: bool) -> OCP:
@@ -197,15 +200,18 @@ class Controller:
 
         used: OCPSolution | None = None
         ssol: OCPSolution | None = None
+        hsol_ok = [False]
         if self.soft_first and ctx.soft_fallback:
             ssol = run(True, warm)
             if ssol.success and ssol.slack > SLACK_TOL:
                 used = ssol  # (10) still needs relaxing: the hard OCP is not tried
             else:
                 hsol = run(False, ssol if ssol.success else warm)
+                hsol_ok[0] = hsol.success
                 used = hsol if hsol.success else (ssol if ssol.success else None)
         else:
             hsol = run(False, warm)
+            hsol_ok[0] = hsol.success
             if hsol.success:
                 used = hsol
             elif ctx.soft_fallback:
@@ -215,10 +221,13 @@ class Controller:
         log.solver_status[j] = "|".join(parts)[:64]
         log.solve_time[j] = cost[0]
         log.iterations[j] = cost[1]
+        is_soft = used is not None and used is ssol
+        if ctx.trace is not None:
+            ctx.trace.append({"kind": "solve", "j": j, "x": np.array(x, float), "sol": used,
+                              "soft": is_soft, "hard_success": hsol_ok[0]})
         if used is None:
             log.failed[j] = True
             return None
-        is_soft = used is ssol
         log.soft[j] = is_soft
         log.slack[j] = used.slack
         self.soft_first = is_soft and used.slack > SLACK_TOL

@@ -76,7 +76,9 @@ class STMPC(Controller):
         self.in_fallback = False
         self.jk, self.i, self.x_hat = j, 0, np.array(x, float)
         self.ctx.log.e_sample[j] = 0.0
-        self._schedule(decide(self.cfg, 0.0, 0, 0))
+        dec = decide(self.cfg, 0.0, 0, 0)
+        self._record(j, 0.0, dec)
+        self._schedule(dec)
 
     def _sample(self, j: int, x: np.ndarray) -> None:
         if self.check_switch(j, x):
@@ -89,11 +91,20 @@ class STMPC(Controller):
         self.i += 1
         steps_i = (j - self.jk) // ctx.s
         dec = decide(self.cfg, e, self.i, steps_i)
+        self._record(j, e, dec)
         if dec.kind == "trigger" and dec.steps == steps_i:
             self.stats["proximate_terminations"] += 1  # type: ignore[operator]
             self._trigger(j, x)
         else:
             self._schedule(dec)
+
+    def _record(self, j: int, e: float, dec) -> None:  # noqa: ANN001
+        """Inspection hook (``ctx.trace``): the sample, its measured error and the decision."""
+        if self.ctx.trace is not None:
+            self.ctx.trace.append({"kind": "sample", "jk": self.jk, "j": j, "i": self.i,
+                                   "e": float(e), "next_steps": dec.steps, "tau": dec.tau,
+                                   "next_kind": dec.kind, "reason": dec.reason,
+                                   "grid_violation": dec.grid_violation, "cfg": self.cfg})
 
     def _schedule(self, dec) -> None:  # noqa: ANN001
         if dec.grid_violation:

@@ -1,0 +1,39 @@
+"""One closed-loop example of the evidence suite: run the STMPC from ``x0`` under an
+admissible signal and evaluate P1-P5 (docs/evidence.md §1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..design import Design
+from ..problem import Problem
+from ..simulate import SimResult, simulate
+from .properties import RunEvidence, check_run
+from .signals import PiecewiseSignal
+
+
+@dataclass
+class Example:
+    """A finished example: its inputs, the run and the properties' results."""
+
+    x0: np.ndarray
+    signal: PiecewiseSignal
+    result: SimResult
+    evidence: RunEvidence
+
+
+def run_example(problem: Problem, design: Design, x0: np.ndarray, signal: PiecewiseSignal,
+                *, duration: float | None = None, backend: str | None = None,
+                seed: int = 0) -> Example:
+    """Simulate the STMPC of ``design`` from ``x0`` under ``signal`` and check P1-P5.
+
+    ``signal.eta`` is the plant's declared bound (the design is re-derived with it, as in
+    :func:`stmpc_verify.simulate.simulate`)."""
+    trace: list[dict] = []
+    res = simulate(problem, design, "stmpc", duration=duration, eta=signal.eta, seed=seed,
+                   backend=backend, x0=np.asarray(x0, float), disturbance=signal, trace=trace)
+    be = res.summary["backend"]
+    ev = check_run(problem, res.design, res, trace, backend=be)
+    return Example(np.asarray(x0, float), signal, res, ev)
