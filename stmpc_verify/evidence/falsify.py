@@ -1,0 +1,238 @@
+"""The falsifier: search initial states and admissible disturbances that break P1-P5
+(docs/evidence.md §3), write shrunk counterexamples, replay them, bisect on ``eta``.
+
+Randomised search: one :func:`hypothesis.find` per property over
+:func:`stmpc_verify.evidence.strategies.example_strategy`, seeded from
+``SeedSequence(seed).spawn`` (one child per property; the seed is recorded), no example
+database; ``find`` shrinks what it finds. Properties run in parallel with joblib processes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..design import Design
+from ..errors import ScenarioError
+from ..io import atomic_write_json
+from ..problem import Problem, build
+from ..scenario import Scenario, scenario_from_data
+from .properties import PROPERTIES, TOL
+from .run import Example, run_example
+from .signals import PiecewiseSignal
+from .strategies import Space, example_strategy
+
+CX_SCHEMA = "stmpc-verify/counterexample/1"
+SUMMARY_SCHEMA = "stmpc-verify/falsify/1"
+#: Replay agreement required of a counterexample (absolute, on the property's excess).
+REPLAY_TOL = 1e-9
+
+
+@dataclass
+class Search:
+    """Result of the search for one property."""
+
+    prop: str
+    examples: int = 0
+    rejected: int = 0
+    best: float | None = None
+    found: dict[str, Any] | None = None
+    seconds: float = 0.0
+    seed: int = 0
+
+
+@dataclass
+class FalsifyResult:
+    """All properties' searches at one ``eta``."""
+
+    eta: float
+    searches: dict[str, Search] = field(default_factory=dict)
+
+    @property
+    def counterexamples(self) -> list[Search]:
+        return [s for s in self.searches.values() if s.found is not None]
+
+
+def _first_solve_ok(ex: Example) -> bool:
+    """Precondition of P1-P4: the hard OCP is feasible at ``t_0`` (or ``x0`` is in ``X_r``)."""
+    if ex.result.summary.get("dual_mode_switch") == 0.0:
+        return True
+    return bool(ex.result.log.trigger[0] and not ex.result.log.failed[0]
+                and not ex.result.log.soft[0])
+
+
+def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], prop: str,
+                    eta: float, budget: int, seed: int, duration: float | None,
+                    backend: str | None) -> Search:
+    """Randomised search for a counterexample to ``prop`` (runs in a worker process)."""
+    from hypothesis import HealthCheck, Phase, settings
+    from hypothesis import find as hfind
+    from hypothesis.errors import NoSuchExample
+
+    sc = scenario_from_data(scenario_data)
+    pb = build(sc)
+    design = Design.from_data(design_data)
+    dur = float(duration if duration is not None else sc.simulation.duration)
+    space = Space(pb, design, eta, dur)
+    out = Search(prop, seed=seed)
+    tic = time.perf_counter()
+
+    def violates(ex_in: tuple[np.ndarray, PiecewiseSignal]) -> bool:
+        x0, sig = ex_in
+        out.examples += 1
+        try:
+            ex = run_example(pb, design, x0, sig, duration=dur, backend=backend)
+        except ScenarioError:
+            out.rejected += 1
+            return False
+        if not _first_solve_ok(ex):
+            out.rejected += 1  # bounded rejection: counts against the budget
+            return False
+        r = ex.evidence.results[prop]
+        if r.excess is not None and (out.best is None or r.excess > out.best):
+            out.best = r.excess
+        if out.examples % 10 == 0:
+            print(f"falsify {prop}: {out.examples} examples, best excess {out.best}",
+                  file=sys.stderr, flush=True)
+        return r.violated
+
+    cfg = settings(max_examples=budget, database=None, deadline=None, derandomize=False,
+                   phases=[Phase.generate, Phase.shrink],
+                   suppress_health_check=list(HealthCheck))
+    try:
+        x0, sig = hfind(example_strategy(space), violates, settings=cfg,
+                        random=random.Random(seed))
+    except NoSuchExample:
+        out.seconds = time.perf_counter() - tic
+        return out
+    ex = run_example(pb, design, x0, sig, duration=dur, backend=backend)
+    out.found = counterexample_data(sc, design, ex, prop, seed, dur, ex.result.summary["backend"])
+    out.seconds = time.perf_counter() - tic
+    return out
+
+
+def counterexample_data(sc: Scenario, design: Design, ex: Example, prop: str, seed: int,
+                        duration: float, backend: str) -> dict[str, Any]:
+    r = ex.evidence.results[prop]
+    return {"schema": CX_SCHEMA, "scenario": sc.to_data(), "scenario_sha256": sc.sha256(),
+            "design": design.to_data(), "eta": ex.signal.eta, "x0": ex.x0.tolist(),
+            "disturbance": ex.signal.to_data(), "seed": int(seed), "duration": duration,
+            "backend": backend, "property": prop, "t": r.t, "excess": r.excess,
+            "tolerance": TOL[prop], "detail": r.detail,
+            "properties": {p: v.to_data() for p, v in ex.evidence.results.items()}}
+
+
+def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, budget: int = 50,
+            seed: int = 0, jobs: int = -1, duration: float | None = None,
+            backend: str | None = None, properties: tuple[str, ...] = PROPERTIES
+            ) -> FalsifyResult:
+    """Search every property in parallel (joblib processes, ``jobs`` as in joblib)."""
+    from joblib import Parallel, delayed
+
+    if budget < 1:
+        raise ScenarioError("budget", f"must be an integer >= 1, got {budget}")
+    e = design.eta if eta is None else float(eta)
+    if not math.isfinite(e) or e < 0:
+        raise ScenarioError("eta", f"must be a finite number >= 0, got {eta}")
+    seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(seed).spawn(
+        len(properties))]
+    args = [(scenario.to_data(), design.to_data(), p, e, budget, s, duration, backend)
+            for p, s in zip(properties, seeds, strict=True)]
+    if jobs == 1 or len(args) == 1:
+        found = [search_property(*a) for a in args]
+    else:
+        found = Parallel(n_jobs=jobs, backend="loky")(delayed(search_property)(*a) for a in args)
+    res = FalsifyResult(e, {s.prop: s for s in found})
+    for s in found:
+        print(f"falsify {s.prop}: {s.examples} examples ({s.rejected} rejected), best excess "
+              f"{s.best}, {'COUNTEREXAMPLE' if s.found else 'none found'} ({s.seconds:.1f} s)",
+              file=sys.stderr, flush=True)
+    return res
+
+
+def write_results(res: FalsifyResult, out: Path, scenario: Scenario, extra: dict[str, Any]
+                  ) -> dict[str, Any]:
+    """Write ``cx-<property>-<n>.json`` per counterexample and ``falsify.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for n, s in enumerate(res.counterexamples):
+        path = out / f"cx-{s.prop}-{n}.json"
+        atomic_write_json(path, s.found)
+        files.append(path.name)
+    summary = {"schema": SUMMARY_SCHEMA, "scenario": scenario.name,
+               "scenario_sha256": scenario.sha256(), "eta": res.eta,
+               "properties": {p: {"examples": s.examples, "rejected": s.rejected,
+                                  "best_excess": s.best, "counterexample": s.found is not None,
+                                  "seed": s.seed, "seconds": s.seconds}
+                              for p, s in res.searches.items()},
+               "counterexamples": files, **extra}
+    atomic_write_json(out / "falsify.json", summary)
+    return summary
+
+
+def replay(path: str | Path, scenario: Scenario | None = None) -> tuple[dict[str, Any], float]:
+    """Re-run a counterexample file; returns its data and the replayed excess.
+
+    Raises
+    ------
+    ScenarioError
+        If the file is unreadable, or names another scenario than ``scenario``.
+    """
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ScenarioError("replay", f"cannot read {str(p)!r}: {exc}") from None
+    if not isinstance(data, dict) or data.get("schema") != CX_SCHEMA:
+        raise ScenarioError("replay", f"{str(p)!r} is not a counterexample file ({CX_SCHEMA})")
+    if scenario is not None and scenario.sha256() != data["scenario_sha256"]:
+        raise ScenarioError("replay", f"{p.name} was found on scenario sha256 "
+                            f"{data['scenario_sha256'][:12]}, not on {scenario.name!r} "
+                            f"({scenario.sha256()[:12]})")
+    sc = scenario_from_data(data["scenario"])
+    pb: Problem = build(sc)
+    design = Design.from_data(data["design"])
+    sig = PiecewiseSignal.from_data(data["disturbance"], pb.model.G)
+    ex = run_example(pb, design, np.asarray(data["x0"], float), sig,
+                     duration=data["duration"], backend=data["backend"])
+    return data, float(ex.evidence.results[data["property"]].excess)
+
+
+def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int, seed: int,
+               jobs: int, iterations: int = 6, duration: float | None = None
+               ) -> dict[str, Any]:
+    """Smallest ``eta`` at which the falsifier finds a counterexample within ``budget``
+    (bisection in ``log eta`` between the design's ``eta`` and ``eta_hi``, which is doubled
+    until a counterexample is found, at most 8 times). ``eta_falsified = None`` if none."""
+    lo, hi = max(design.eta, 1e-12), max(eta_hi, design.eta)
+    steps: list[dict[str, Any]] = []
+
+    def probe(e: float) -> bool:
+        r = falsify(scenario, design, eta=e, budget=budget, seed=seed, jobs=jobs,
+                    duration=duration)
+        steps.append({"eta": e, "counterexamples": [s.prop for s in r.counterexamples]})
+        return bool(r.counterexamples)
+
+    if probe(lo):
+        return {"eta_falsified": lo, "steps": steps}
+    for _ in range(8):
+        if probe(hi):
+            break
+        lo, hi = hi, 2 * hi
+    else:
+        return {"eta_falsified": None, "steps": steps}
+    for _ in range(iterations):
+        mid = math.sqrt(lo * hi)
+        if probe(mid):
+            hi = mid
+        else:
+            lo = mid
+    return {"eta_falsified": hi, "steps": steps}

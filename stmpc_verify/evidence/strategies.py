@@ -1,0 +1,83 @@
+"""Hypothesis strategies of the evidence suite (docs/evidence.md §2): initial error states in
+and outside ``X_r`` and admissible disturbance signals (``||G w(t)|| <= eta`` at every instant).
+
+Used by the property tests (``tests/property``) and by the falsifier's randomised search
+(:mod:`stmpc_verify.evidence.falsify`), so both explore the same space.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from hypothesis import strategies as st
+
+from ..design import Design
+from ..problem import Problem
+from . import signals
+from .signals import PiecewiseSignal
+
+
+@dataclass(frozen=True)
+class Space:
+    """What to draw: the problem, the design, the plant's ``eta``, the run length and the
+    range of ``||e(0)||_P / r`` (``rho_max``; values ``<= 1`` start inside ``X_r``)."""
+
+    problem: Problem
+    design: Design
+    eta: float
+    duration: float
+    rho_max: float = 3.0
+
+
+def initial_state(space: Space, rho: float, direction: np.ndarray) -> np.ndarray:
+    """``x0 = x_d(0) + T(x_d)^T e`` with ``||e||_P = rho r`` along ``direction``."""
+    pb, d = space.problem, space.design
+    xd0 = np.asarray(pb.reference.state(0.0), float).ravel()
+    v = np.asarray(direction, float)
+    nv = float(np.sqrt(max(v @ d.P @ v, 0.0)))
+    if nv == 0.0:
+        v, nv = np.eye(v.size)[0], float(np.sqrt(d.P[0, 0]))
+    e = v * (rho * d.r / nv)
+    return xd0 + d.frame_matrix(pb, xd0).T @ e
+
+
+def x0_strategy(space: Space) -> st.SearchStrategy[np.ndarray]:
+    nx = space.problem.model.nx
+    unit = st.floats(-1.0, 1.0, allow_nan=False)
+    return st.builds(lambda rho, v: initial_state(space, rho, np.array(v)),
+                     st.floats(0.0, space.rho_max), st.lists(unit, min_size=nx, max_size=nx))
+
+
+def signal_strategy(space: Space) -> st.SearchStrategy[PiecewiseSignal]:
+    """Piecewise constant with random switching times, bang-bang along the P-norm's worst
+    direction, sinusoids, and zero."""
+    pb, d, eta, dur = space.problem, space.design, space.eta, space.duration
+    G = np.asarray(pb.model.G, float)
+    nw = G.shape[1]
+    h = pb.scenario.simulation.plant_step
+    times = st.lists(st.floats(0.0, dur, allow_nan=False), min_size=0, max_size=8).map(
+        lambda ts: np.unique(np.concatenate([[0.0], np.round(np.asarray(ts) / h) * h])))
+    unit = st.floats(-1.0, 1.0, allow_nan=False)
+
+    @st.composite
+    def pw(draw: st.DrawFn) -> PiecewiseSignal:
+        ts = draw(times)
+        dirs = np.array([draw(st.lists(unit, min_size=nw, max_size=nw)) for _ in ts])
+        radii = np.array([draw(st.floats(0.0, 1.0)) for _ in ts])
+        return signals.piecewise(G, eta, ts, dirs, radii)
+
+    @st.composite
+    def bb(draw: st.DrawFn) -> PiecewiseSignal:
+        ts = draw(times)
+        sg = np.array([draw(st.sampled_from([1.0, -1.0])) for _ in ts])
+        return signals.bang_bang(G, d.P, eta, ts, sg)
+
+    sin = st.builds(lambda om, ph, v: signals.sinusoid(G, eta, dur, h, om, ph, np.array(v)),
+                    st.floats(0.05, 20.0), st.floats(0.0, 2 * np.pi),
+                    st.lists(unit, min_size=nw, max_size=nw).filter(lambda v: any(v)))
+    return st.one_of(bb(), pw(), sin, st.just(signals.zero(G, eta)))
+
+
+def example_strategy(space: Space) -> st.SearchStrategy[tuple[np.ndarray, PiecewiseSignal]]:
+    return st.tuples(x0_strategy(space), signal_strategy(space))
