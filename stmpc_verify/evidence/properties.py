@@ -219,6 +219,8 @@ def _p2(pb: Problem, design: Design, res: SimResult, trace: list[dict],
         steps = steps[steps - jk < xh.shape[0]]
         if steps.size == 0:
             continue
+        if steps.size > 1:
+            steps = steps[1:]  # at the sample itself both sides equal e_i
         tau = (steps - j) * h
         B = np.atleast_1d(lemma1_bound(design, r["e"], tau))
         meas = np.array([design.norm_P(pb, pb.errors.error(log.x[q], xh[q - jk]), log.x_d[q])
@@ -295,8 +297,9 @@ def _p4(pb: Problem, design: Design, res: SimResult, trace: list[dict],
 
 def _p5(pb: Problem, design: Design, res: SimResult, out: PropertyResult) -> None:
     """P5, invariance of ``X_r`` under ``kappa`` (Assumption 2 / H3, docs/math.md §5.4): after
-    the dual-mode switch ``||x_e||_P <= r`` at every plant step and ``tau_d + kappa`` lies in
-    ``U`` (unsaturated) at every terminal-law update."""
+    the dual-mode switch ``||x_e||_P <= r`` at every plant step, ``tau_d + kappa`` lies in
+    ``U`` (unsaturated) at every terminal-law update, and the applied input is that law of the
+    design (``kappa(x_e) = -K e``, recomputed here from ``K``)."""
     log = res.log
     ts = res.summary.get("dual_mode_switch")
     if ts is None:
@@ -311,6 +314,9 @@ def _p5(pb: Problem, design: Design, res: SimResult, out: PropertyResult) -> Non
     lb, ub = pb.model.u_lb, pb.model.u_ub
     for j in range(j0, log.t.size - 1, m):
         xe = pb.errors.error(log.x[j], log.x_d[j])
-        u = log.u_d[j] + design.kappa(pb, xe, log.x_d[j])
+        u = log.u_d[j] + -design.K @ design.frame_matrix(pb, log.x_d[j]) @ xe
         sat = float(max(np.max(u - ub), np.max(lb - u)))
         out.update(sat, log.t[j], f"tau_d + kappa exceeds U by {sat:.6g}")
+        dev = float(np.max(np.abs(np.clip(u, lb, ub) - log.u[j])))
+        out.update(dev - 1e-9, log.t[j], f"applied input differs from tau_d + kappa by "
+                   f"{dev:.6g}")

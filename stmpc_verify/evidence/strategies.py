@@ -27,7 +27,7 @@ class Space:
     design: Design
     eta: float
     duration: float
-    rho_max: float = 3.0
+    rho_max: float = 6.0
 
 
 def initial_state(space: Space, rho: float, direction: np.ndarray) -> np.ndarray:
@@ -45,8 +45,9 @@ def initial_state(space: Space, rho: float, direction: np.ndarray) -> np.ndarray
 def x0_strategy(space: Space) -> st.SearchStrategy[np.ndarray]:
     nx = space.problem.model.nx
     unit = st.floats(-1.0, 1.0, allow_nan=False)
+    rho = st.one_of(st.floats(0.0, 1.0), st.floats(0.9, 1.0), st.floats(1.0, space.rho_max))
     return st.builds(lambda rho, v: initial_state(space, rho, np.array(v)),
-                     st.floats(0.0, space.rho_max), st.lists(unit, min_size=nx, max_size=nx))
+                     rho, st.lists(unit, min_size=nx, max_size=nx))
 
 
 def signal_strategy(space: Space) -> st.SearchStrategy[PiecewiseSignal]:
