@@ -1,5 +1,7 @@
 """Test configuration: the deep tier (``@pytest.mark.slow``) runs only with ``--runslow``;
-hypothesis profiles ``default`` (CI) and ``deep`` (``--hypothesis-profile=deep``)."""
+hypothesis profiles ``ci`` (the default: derandomised, bounded, no example database) and
+``thorough`` (``HYPOTHESIS_PROFILE=thorough``: thousands of examples); ``deep`` is an alias of
+``thorough``."""
 
 from __future__ import annotations
 
@@ -11,11 +13,13 @@ from hypothesis import HealthCheck, settings
 
 matplotlib.use("Agg")
 
-settings.register_profile("default", max_examples=40, deadline=None,
+settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True,
+                          database=None, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("deep", max_examples=1000, deadline=None,
+settings.register_profile("thorough", max_examples=2000, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+settings.register_profile("deep", parent=settings.get_profile("thorough"))
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:

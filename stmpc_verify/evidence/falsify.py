@@ -61,7 +61,7 @@ class FalsifyResult:
         return [s for s in self.searches.values() if s.found is not None]
 
 
-def _first_solve_ok(ex: Example) -> bool:
+def precondition_holds(ex: Example) -> bool:
     """Precondition of P1-P4: the hard OCP is feasible at ``t_0`` (or ``x0`` is in ``X_r``)."""
     if ex.result.summary.get("dual_mode_switch") == 0.0:
         return True
@@ -93,7 +93,7 @@ def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], 
         except ScenarioError:
             out.rejected += 1
             return False
-        if not _first_solve_ok(ex):
+        if not precondition_holds(ex):
             out.rejected += 1  # bounded rejection: counts against the budget
             return False
         r = ex.evidence.results[prop]
