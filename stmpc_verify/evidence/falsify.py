@@ -89,7 +89,8 @@ def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], 
         x0, sig = ex_in
         out.examples += 1
         try:
-            ex = run_example(pb, design, x0, sig, duration=dur, backend=backend)
+            ex = run_example(pb, design, x0, sig, duration=dur, backend=backend,
+                             properties=(prop,))
         except ScenarioError:
             out.rejected += 1
             return False

@@ -122,14 +122,21 @@ def lemma1_bound(design: Design, e0: float, tau: np.ndarray) -> np.ndarray:
 
 
 def check_run(problem: Problem, design: Design, res: SimResult, trace: list[dict],
-              backend: str = "ipopt") -> RunEvidence:
-    """Evaluate P1-P5 on one run (docs/evidence.md §1)."""
+              backend: str = "ipopt", properties: tuple[str, ...] = PROPERTIES) -> RunEvidence:
+    """Evaluate P1-P5 (or those in ``properties``; the others stay not exercised) on one run
+    (docs/evidence.md §1)."""
     ev = RunEvidence()
-    _p1(problem, design, res, trace, backend, ev.results["P1"])
-    _p2(problem, design, res, trace, ev.results["P2"])
-    _p3(problem, design, res, trace, ev.results["P3"])
-    _p4(problem, design, res, trace, ev.results["P4"])
-    _p5(problem, design, res, ev.results["P5"])
+    R = ev.results
+    if "P1" in properties:
+        _p1(problem, design, res, trace, backend, R["P1"])
+    if "P2" in properties:
+        _p2(problem, design, res, trace, R["P2"])
+    if "P3" in properties:
+        _p3(problem, design, res, trace, R["P3"])
+    if "P4" in properties:
+        _p4(problem, design, res, trace, R["P4"])
+    if "P5" in properties:
+        _p5(problem, design, res, R["P5"])
     return ev
 
 

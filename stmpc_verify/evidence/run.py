@@ -10,7 +10,7 @@ import numpy as np
 from ..design import Design
 from ..problem import Problem
 from ..simulate import SimResult, simulate
-from .properties import RunEvidence, check_run
+from .properties import PROPERTIES, RunEvidence, check_run
 from .signals import PiecewiseSignal
 
 
@@ -26,7 +26,7 @@ class Example:
 
 def run_example(problem: Problem, design: Design, x0: np.ndarray, signal: PiecewiseSignal,
                 *, duration: float | None = None, backend: str | None = None,
-                seed: int = 0) -> Example:
+                seed: int = 0, properties: tuple[str, ...] = PROPERTIES) -> Example:
     """Simulate the STMPC of ``design`` from ``x0`` under ``signal`` and check P1-P5.
 
     ``signal.eta`` is the plant's declared bound (the design is re-derived with it, as in
@@ -35,5 +35,5 @@ def run_example(problem: Problem, design: Design, x0: np.ndarray, signal: Piecew
     res = simulate(problem, design, "stmpc", duration=duration, eta=signal.eta, seed=seed,
                    backend=backend, x0=np.asarray(x0, float), disturbance=signal, trace=trace)
     be = res.summary["backend"]
-    ev = check_run(problem, res.design, res, trace, backend=be)
+    ev = check_run(problem, res.design, res, trace, backend=be, properties=properties)
     return Example(np.asarray(x0, float), signal, res, ev)
