@@ -10,6 +10,10 @@ the evidence level it reached. The certificate's ``verdict`` is decided by
 * ``not-certified``: some required check ``fails``;
 * ``inconclusive``: otherwise (a required check is missing, ``inconclusive``, or holds only at
   a weaker evidence level than required). ``inconclusive`` is never counted as ``holds``.
+
+A certificate may carry an ``evidence`` section (the falsifier's record on the running
+controller, :func:`stmpc_verify.evidence.attach.attach`; docs/evidence.md §4): a counterexample
+found at the certified ``eta`` makes a ``certified`` verdict ``not-certified``.
 """
 
 from __future__ import annotations
@@ -191,9 +195,12 @@ def required_checks(bound: str = "gronwall") -> dict[str, Evidence]:
     }
 
 
-def certificate_verdict(checks: list[Check], bound: str = "gronwall"
+def certificate_verdict(checks: list[Check], bound: str = "gronwall",
+                        evidence: dict[str, Any] | None = None
                         ) -> tuple[CertVerdict, list[str]]:
-    """The certificate's verdict from its checks (the one rule; see module docstring).
+    """The certificate's verdict from its checks and its evidence section (the one rule; see
+    module docstring): every counterexample on record at the certified ``eta``
+    (``evidence.counterexamples[*].at_certified_eta``) is a failure.
 
     Returns
     -------
@@ -214,6 +221,10 @@ def certificate_verdict(checks: list[Check], bound: str = "gronwall"
         elif c.evidence.rank < level.rank:
             open_.append(f"{cid}: holds only at evidence '{c.evidence.value}', "
                          f"needs '{level.value}'")
+    for cx in (evidence or {}).get("counterexamples", []):
+        if cx.get("at_certified_eta"):
+            failed.append(f"evidence.{cx['property']}: counterexample at the certified eta "
+                          f"({cx.get('file') or 'no file'}; {cx.get('detail', '')})")
     if failed:
         return "not-certified", failed + open_
     if open_:
@@ -240,6 +251,7 @@ class Certificate(BaseModel):
     quantities: dict[str, Any]
     checks: list[Check]
     notes: list[str] = Field(default_factory=list)
+    evidence: dict[str, Any] | None = None
 
     def check(self, cid: str) -> Check:
         for c in self.checks:

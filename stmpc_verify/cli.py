@@ -70,7 +70,8 @@ def _load_plugins() -> None:
     """Import the modules that register further subcommands (certify, simulate, ...)."""
     import importlib
 
-    for mod in ("stmpc_verify.certify_cli", "stmpc_verify.runtime_cli", "stmpc_verify.tune"):
+    for mod in ("stmpc_verify.certify_cli", "stmpc_verify.runtime_cli", "stmpc_verify.tune",
+                "stmpc_verify.evidence.cli"):
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:

@@ -12,4 +12,11 @@ from __future__ import annotations
 from .properties import PROPERTIES, RunEvidence, check_run
 from .run import Example, run_example
 
-__all__ = ["PROPERTIES", "Example", "RunEvidence", "check_run", "run_example"]
+__all__ = ["PROPERTIES", "Example", "RunEvidence", "attach", "check_run", "run_example"]
+
+
+def attach(*args, **kwargs):  # noqa: ANN002,ANN003,ANN201
+    """:func:`stmpc_verify.evidence.attach.attach` (imported lazily)."""
+    from .attach import attach as _attach
+
+    return _attach(*args, **kwargs)

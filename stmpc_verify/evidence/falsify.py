@@ -179,8 +179,9 @@ def write_results(res: FalsifyResult, out: Path, scenario: Scenario, extra: dict
     return summary
 
 
-def replay(path: str | Path, scenario: Scenario | None = None) -> tuple[dict[str, Any], float]:
-    """Re-run a counterexample file; returns its data and the replayed excess.
+def replay(path: str | Path, scenario: Scenario | None = None
+           ) -> tuple[dict[str, Any], float, Example]:
+    """Re-run a counterexample file; returns its data, the replayed excess and the run.
 
     Raises
     ------
@@ -204,21 +205,24 @@ def replay(path: str | Path, scenario: Scenario | None = None) -> tuple[dict[str
     sig = PiecewiseSignal.from_data(data["disturbance"], pb.model.G)
     ex = run_example(pb, design, np.asarray(data["x0"], float), sig,
                      duration=data["duration"], backend=data["backend"])
-    return data, float(ex.evidence.results[data["property"]].excess)
+    return data, float(ex.evidence.results[data["property"]].excess), ex
 
 
 def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int, seed: int,
-               jobs: int, iterations: int = 6, duration: float | None = None
-               ) -> dict[str, Any]:
+               jobs: int, iterations: int = 6, duration: float | None = None,
+               first: FalsifyResult | None = None) -> dict[str, Any]:
     """Smallest ``eta`` at which the falsifier finds a counterexample within ``budget``
     (bisection in ``log eta`` between the design's ``eta`` and ``eta_hi``, which is doubled
     until a counterexample is found, at most 8 times). ``eta_falsified = None`` if none."""
-    lo, hi = max(design.eta, 1e-12), max(eta_hi, design.eta)
+    lo, hi = (first.eta if first is not None else design.eta), max(eta_hi, design.eta)
     steps: list[dict[str, Any]] = []
 
     def probe(e: float) -> bool:
-        r = falsify(scenario, design, eta=e, budget=budget, seed=seed, jobs=jobs,
-                    duration=duration)
+        if first is not None and e == first.eta:
+            r = first
+        else:
+            r = falsify(scenario, design, eta=e, budget=budget, seed=seed, jobs=jobs,
+                        duration=duration)
         steps.append({"eta": e, "counterexamples": [s.prop for s in r.counterexamples]})
         return bool(r.counterexamples)
 

@@ -74,6 +74,13 @@ def fig_rmap(cert: Certificate) -> bytes | None:
                 linestyle="none", label="this design")
         handles.append(Line2D([], [], marker="*", ms=10, color="k", linestyle="none",
                               label=f"design (r = {q['r']:.3g}, eta = {q['eta']:.3g})"))
+    ev = cert.evidence or {}
+    for key, style, what in (("eta_max", "--", "eta_max (certified)"),
+                             ("eta_falsified", ":", "eta_falsified (falsifier)")):
+        v = ev.get(key)
+        if v:
+            ax.axhline(math.log10(v), color="k", ls=style, lw=1.2)
+            handles.append(Line2D([], [], color="k", ls=style, label=f"{what} = {v:.3g}"))
     ax.set_xlabel(f"r - d  (terminal radius r, d fixed = {d:.4g})")
     ax.set_ylabel("log10 eta")
     ax.set_title("Checks over (r, eta)")

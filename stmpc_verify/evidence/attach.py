@@ -1,0 +1,90 @@
+"""The certificate's ``evidence`` section (docs/evidence.md §4).
+
+:func:`attach` runs the falsifier on a certificate's design at its certified ``eta`` (and,
+optionally, bisects on ``eta``), records what was exercised and found, and re-decides the
+verdict with :func:`stmpc_verify.certificate.certificate_verdict`: a counterexample at the
+certified ``eta`` makes ``certified`` impossible.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ..certificate import Certificate, certificate_verdict
+from ..design import Design
+from ..scenario import scenario_from_data
+from .falsify import FalsifyResult, eta_search, falsify, write_results
+
+METHOD = ("falsifier: hypothesis search (one find per property, shrinking) over initial states "
+          "in and outside X_r and admissible piecewise-constant, bang-bang, sinusoidal and zero "
+          "disturbances; P1-P5 checked on the running STMPC (docs/evidence.md)")
+
+
+def evidence_section(res: FalsifyResult, *, budget: int, seed: int, eta_max: float | None,
+                     duration: float | None, files: list[str] | None = None,
+                     search: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Plain data of the ``evidence`` section from a falsifier run at the certified eta."""
+    files = files or []
+    cxs = []
+    for n, s in enumerate(res.counterexamples):
+        assert s.found is not None
+        cxs.append({"property": s.prop, "file": files[n] if n < len(files) else None,
+                    "eta": res.eta, "at_certified_eta": True, "t": s.found["t"],
+                    "excess": float(s.found["excess"]), "detail": s.found["detail"]})
+    if search is not None:
+        ef = search.get("eta_falsified")
+    else:
+        ef = res.eta if cxs else None
+    return {"method": METHOD, "eta": res.eta, "budget": int(budget), "seed": int(seed),
+            "duration": duration,
+            "properties": {p: {"examples": s.examples, "rejected": s.rejected,
+                               "best_excess": s.best, "counterexample": s.found is not None,
+                               "seed": s.seed, "seconds": round(s.seconds, 3)}
+                           for p, s in res.searches.items()},
+            "counterexamples": cxs, "eta_max": eta_max, "eta_falsified": ef,
+            "ratio": (ef / eta_max) if (ef is not None and eta_max) else None,
+            "eta_search": search}
+
+
+def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1,
+           search_eta: bool = False, eta_hi: float | None = None,
+           out_dir: str | Path | None = None, duration: float | None = None) -> Certificate:
+    """A copy of ``cert`` with its ``evidence`` section and the re-decided verdict.
+
+    Parameters
+    ----------
+    cert : Certificate
+    budget : int
+        Examples per property.
+    seed : int
+        Search seed (recorded).
+    jobs : int
+        joblib worker processes (``-1``: all cores).
+    search_eta : bool
+        Also bisect on ``eta`` (``eta_falsified``; upper end ``eta_hi``, default 100 x eta).
+    out_dir : path, optional
+        Where the counterexample files ``cx-<property>-<n>.json`` go (none written without).
+    duration : float, optional
+        Run length of each example (default: the scenario's).
+    """
+    sc = scenario_from_data(cert.scenario)
+    design = Design.from_data(cert.quantities["design"])
+    eta_max = cert.quantities.get("eta_max")
+    res = falsify(sc, design, eta=design.eta, budget=budget, seed=seed, jobs=jobs,
+                  duration=duration)
+    search = None
+    if search_eta:
+        hi = eta_hi if eta_hi is not None else 100 * max(design.eta, 1e-12)
+        search = eta_search(sc, design, eta_hi=hi, budget=budget, seed=seed, jobs=jobs,
+                            duration=duration, first=res)
+    files: list[str] = []
+    if out_dir is not None:
+        summary = write_results(res, Path(out_dir), sc, {"certificate": cert.name})
+        files = list(summary["counterexamples"])
+    ev = evidence_section(res, budget=budget, seed=seed, eta_max=eta_max, duration=duration,
+                          files=files, search=search)
+    verdict, reasons = certificate_verdict(cert.checks, design.bound, ev)
+    data = cert.to_data()
+    data.update(evidence=ev, verdict=verdict, verdict_reasons=reasons)
+    return Certificate.from_data(data)

@@ -1,0 +1,83 @@
+"""``stmpc-verify falsify`` (registered with :mod:`stmpc_verify.cli`; docs/evidence.md §3).
+
+``stmpc-verify falsify SCENARIO [--certificate CERT] [--budget N] [--eta X] [--seed S]
+[--jobs N] [--duration S] [--out DIR] [--eta-search] [--eta-hi X]`` searches initial states and
+admissible disturbances that break P1-P5, writes ``DIR/cx-<property>-<n>.json`` per
+counterexample and ``DIR/falsify.json``; progress on stderr. Exit status 0: nothing found within
+the budget; 1: a counterexample was found (at ``--eta``); 2: bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from ..cli import EXIT_NOT_CERTIFIED, EXIT_OK, command
+from ..errors import ScenarioError
+
+
+def _cfg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="built-in name or path to a .toml file")
+    p.add_argument("--certificate", default=None, metavar="CERT",
+                   help="take the design (and eta_max) from this certificate JSON")
+    p.add_argument("--budget", type=int, default=50, help="examples per property (default 50)")
+    p.add_argument("--eta", type=float, default=None,
+                   help="plant disturbance bound (default: the design's eta)")
+    p.add_argument("--seed", type=int, default=0, help="search seed (default 0)")
+    p.add_argument("--jobs", type=int, default=-1, help="worker processes (default: all cores)")
+    p.add_argument("--duration", type=float, default=None, help="run length (default: scenario)")
+    p.add_argument("--out", default=None, help="output folder (default falsify-<scenario>)")
+    p.add_argument("--eta-search", action="store_true",
+                   help="bisect on eta for the smallest eta with a counterexample")
+    p.add_argument("--eta-hi", type=float, default=None,
+                   help="upper end of the eta bisection (default 100 x eta)")
+    p.add_argument("--set", dest="updates", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario field (repeatable)")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..certificate import load_certificate
+    from ..runtime_cli import load_design, load_run_problem
+    from .falsify import eta_search, falsify, write_results
+
+    if args.budget < 1:
+        raise ScenarioError("--budget", f"must be an integer >= 1, got {args.budget}")
+    if args.eta is not None and not (math.isfinite(args.eta) and args.eta >= 0):
+        raise ScenarioError("--eta", f"must be a finite number >= 0, got {args.eta}")
+    if args.seed < 0:
+        raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
+    if args.jobs == 0:
+        raise ScenarioError("--jobs", "must be a positive count or negative (joblib: -1 = all)")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ScenarioError("--duration", f"must be a finite number > 0, got {args.duration}")
+    if args.eta_hi is not None and not (math.isfinite(args.eta_hi) and args.eta_hi > 0):
+        raise ScenarioError("--eta-hi", f"must be a finite number > 0, got {args.eta_hi}")
+    problem = load_run_problem(args)
+    sc = problem.scenario
+    design = load_design(problem, args.certificate)
+    eta_max = None
+    if args.certificate is not None:
+        eta_max = load_certificate(args.certificate).quantities.get("eta_max")
+    out = Path(args.out or f"falsify-{sc.name}")
+    res = falsify(sc, design, eta=args.eta, budget=args.budget, seed=args.seed, jobs=args.jobs,
+                  duration=args.duration)
+    extra: dict = {"design_eta": design.eta, "eta_max": eta_max, "budget": args.budget,
+                   "seed": args.seed, "certificate": args.certificate}
+    if args.eta_search:
+        hi = args.eta_hi if args.eta_hi is not None else 100 * max(res.eta, 1e-12)
+        es = eta_search(sc, design, eta_hi=hi, budget=args.budget, seed=args.seed,
+                        jobs=args.jobs, duration=args.duration, first=res)
+        ef = es["eta_falsified"]
+        es["ratio"] = (ef / eta_max) if (ef is not None and eta_max) else None
+        extra["eta_search"] = es
+        print(f"eta_falsified = {ef}, eta_max = {eta_max}, ratio = {es['ratio']}")
+    summary = write_results(res, out, sc, extra)
+    n = len(summary["counterexamples"])
+    print(f"falsify {sc.name} at eta = {res.eta:.6g}: {n} counterexample(s) "
+          f"{', '.join(summary['counterexamples'])} -> {out}")
+    return EXIT_NOT_CERTIFIED if n else EXIT_OK
+
+
+command("falsify", "search counterexamples to P1-P5 (counterexample files, falsify.json)")(
+    (_cfg, _run))
