@@ -22,6 +22,21 @@ settings.register_profile("deep", parent=settings.get_profile("thorough"))
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
+@pytest.fixture(scope="session")
+def toy():  # noqa: ANN201
+    """``(scenario, problem, design)`` of ``tests/data/toy-certified.toml``: a certified design
+    whose closed loop solves OCPs (the evidence and property suites run on it)."""
+    from pathlib import Path
+
+    from stmpc_verify.design import design_from_scenario
+    from stmpc_verify.problem import build
+    from stmpc_verify.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).parent / "data" / "toy-certified.toml")
+    pb = build(sc)
+    return sc, pb, design_from_scenario(pb)
+
+
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--runslow", action="store_true", default=False,
                      help="run the deep tier (tests marked slow)")

@@ -1,7 +1,8 @@
 """``stmpc-verify falsify`` (registered with :mod:`stmpc_verify.cli`; docs/evidence.md §3).
 
 ``stmpc-verify falsify SCENARIO [--certificate CERT] [--budget N] [--eta X] [--seed S]
-[--jobs N] [--duration S] [--out DIR] [--eta-search] [--eta-hi X]`` searches initial states and
+[--jobs N] [--duration S] [--out DIR] [--eta-search] [--eta-hi X] [--properties P1,..]``
+searches initial states and
 admissible disturbances that break P1-P5, writes ``DIR/cx-<property>-<n>.json`` per
 counterexample and ``DIR/falsify.json``; progress on stderr. Exit status 0: nothing found within
 the budget; 1: a counterexample was found (at ``--eta``); 2: bad input.
@@ -15,6 +16,7 @@ from pathlib import Path
 
 from ..cli import EXIT_NOT_CERTIFIED, EXIT_OK, command
 from ..errors import ScenarioError
+from .properties import PROPERTIES
 
 
 def _cfg(p: argparse.ArgumentParser) -> None:
@@ -32,6 +34,8 @@ def _cfg(p: argparse.ArgumentParser) -> None:
                    help="bisect on eta for the smallest eta with a counterexample")
     p.add_argument("--eta-hi", type=float, default=None,
                    help="upper end of the eta bisection (default 100 x eta)")
+    p.add_argument("--properties", default=",".join(PROPERTIES),
+                   help="comma-separated subset of P1,P2,P3,P4,P5 (default all)")
     p.add_argument("--set", dest="updates", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field (repeatable)")
 
@@ -53,6 +57,10 @@ def _run(args: argparse.Namespace) -> int:
         raise ScenarioError("--duration", f"must be a finite number > 0, got {args.duration}")
     if args.eta_hi is not None and not (math.isfinite(args.eta_hi) and args.eta_hi > 0):
         raise ScenarioError("--eta-hi", f"must be a finite number > 0, got {args.eta_hi}")
+    props = tuple(p.strip() for p in args.properties.split(",") if p.strip())
+    if not props or any(p not in PROPERTIES for p in props):
+        raise ScenarioError("--properties", f"expected a comma-separated subset of "
+                            f"{','.join(PROPERTIES)}, got {args.properties!r}")
     problem = load_run_problem(args)
     sc = problem.scenario
     design = load_design(problem, args.certificate)
@@ -61,13 +69,13 @@ def _run(args: argparse.Namespace) -> int:
         eta_max = load_certificate(args.certificate).quantities.get("eta_max")
     out = Path(args.out or f"falsify-{sc.name}")
     res = falsify(sc, design, eta=args.eta, budget=args.budget, seed=args.seed, jobs=args.jobs,
-                  duration=args.duration)
+                  duration=args.duration, properties=props)
     extra: dict = {"design_eta": design.eta, "eta_max": eta_max, "budget": args.budget,
                    "seed": args.seed, "certificate": args.certificate}
     if args.eta_search:
         hi = args.eta_hi if args.eta_hi is not None else 100 * max(res.eta, 1e-12)
         es = eta_search(sc, design, eta_hi=hi, budget=args.budget, seed=args.seed,
-                        jobs=args.jobs, duration=args.duration, first=res)
+                        jobs=args.jobs, duration=args.duration, first=res, properties=props)
         ef = es["eta_falsified"]
         es["ratio"] = (ef / eta_max) if (ef is not None and eta_max) else None
         extra["eta_search"] = es

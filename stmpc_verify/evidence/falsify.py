@@ -210,7 +210,8 @@ def replay(path: str | Path, scenario: Scenario | None = None
 
 def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int, seed: int,
                jobs: int, iterations: int = 6, duration: float | None = None,
-               first: FalsifyResult | None = None) -> dict[str, Any]:
+               first: FalsifyResult | None = None,
+               properties: tuple[str, ...] = PROPERTIES) -> dict[str, Any]:
     """Smallest ``eta`` at which the falsifier finds a counterexample within ``budget``
     (bisection in ``log eta`` between the design's ``eta`` and ``eta_hi``, which is doubled
     until a counterexample is found, at most 8 times). ``eta_falsified = None`` if none."""
@@ -222,7 +223,7 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
             r = first
         else:
             r = falsify(scenario, design, eta=e, budget=budget, seed=seed, jobs=jobs,
-                        duration=duration)
+                        duration=duration, properties=properties)
         steps.append({"eta": e, "counterexamples": [s.prop for s in r.counterexamples]})
         return bool(r.counterexamples)
 

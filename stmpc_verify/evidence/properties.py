@@ -297,7 +297,8 @@ def _p4(pb: Problem, design: Design, res: SimResult, trace: list[dict],
                    f"Psi drop {sb.cost - sa.cost:.6g} vs bound {-E + d2 + d3:.6g}")
     t_enter = res.summary.get("t_enter_Xr")
     if solves:
-        out.update(0.0 if t_enter is not None else 1.0, res.log.t[-1],
+        out.update(-(float(res.log.t[-1]) - t_enter) if t_enter is not None else 1.0,
+                   res.log.t[-1],
                    f"entered X_r at {t_enter}" if t_enter is not None
                    else "did not enter X_r before the end of the run")
 

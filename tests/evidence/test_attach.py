@@ -1,0 +1,71 @@
+"""The certificate's evidence section and the verdict rule (docs/evidence.md §4)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from stmpc_verify.certificate import (
+    Certificate,
+    certificate_verdict,
+    validate_certificate_data,
+)
+from stmpc_verify.evidence.attach import evidence_section
+from stmpc_verify.evidence.falsify import FalsifyResult, Search
+from stmpc_verify.report import render_report
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _cert() -> Certificate:
+    return Certificate.from_data(json.loads(
+        (ROOT / "certificates" / "paper-case1-tuned.json").read_text()))
+
+
+def _result(found: bool) -> FalsifyResult:
+    s = Search("P2", examples=7, best=0.01 if found else -0.1, seed=3)
+    if found:
+        s.found = {"t": 0.5, "excess": 0.01, "detail": "measured 0.02 vs bound 0.01"}
+    return FalsifyResult(2e-4, {"P2": s, "P5": Search("P5", examples=7, best=-1.0)})
+
+
+def test_shipped_verdicts_follow_the_rule_without_evidence() -> None:
+    for path in sorted((ROOT / "certificates").glob("*.json")):
+        c = Certificate.from_data(json.loads(path.read_text()))
+        bound = c.quantities["design"]["bound"]
+        assert certificate_verdict(c.checks, bound)[0] == c.verdict, path.name
+
+
+def test_counterexample_at_certified_eta_decertifies() -> None:
+    c = _cert()
+    assert c.verdict == "certified"
+    bound = c.quantities["design"]["bound"]
+    ok = evidence_section(_result(False), budget=7, seed=0, eta_max=4e-4, duration=None)
+    assert certificate_verdict(c.checks, bound, ok) == ("certified", [])
+    bad = evidence_section(_result(True), budget=7, seed=0, eta_max=4e-4, duration=None,
+                           files=["cx-P2-0.json"])
+    verdict, reasons = certificate_verdict(c.checks, bound, bad)
+    assert verdict == "not-certified"
+    assert any("evidence.P2" in r and "cx-P2-0.json" in r for r in reasons)
+    assert bad["eta_falsified"] == 2e-4 and bad["ratio"] == 0.5
+
+
+def test_evidence_section_validates_and_renders(tmp_path: Path) -> None:
+    c = _cert()
+    ev = evidence_section(_result(True), budget=7, seed=0, eta_max=4e-4, duration=3.0,
+                          files=["cx-P2-0.json"])
+    data = c.to_data()
+    data.update(evidence=ev)
+    validate_certificate_data(data)
+    again = Certificate.from_data(json.loads(Certificate.from_data(data).to_json()))
+    assert again.evidence == ev
+    render_report(again, tmp_path)
+    md = (tmp_path / "index.md").read_text()
+    assert "eta_falsified" in md and "cx-P2-0.json" in md
+    bad = dict(data, evidence=dict(ev, budget=0))
+    try:
+        validate_certificate_data(bad)
+    except Exception as exc:  # noqa: BLE001 - ScenarioError names the field
+        assert "evidence" in str(exc)
+    else:
+        raise AssertionError("a budget of 0 must not validate")
