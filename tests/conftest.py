@@ -28,7 +28,7 @@ def toy():  # noqa: ANN201
     whose closed loop solves OCPs (the evidence and property suites run on it)."""
     from pathlib import Path
 
-    from stmpc_verify.design import design_from_scenario
+    from stmpc_verify.offline.design import design_from_scenario
     from stmpc_verify.problem import build
     from stmpc_verify.scenario import load_scenario
 

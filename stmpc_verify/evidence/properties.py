@@ -169,6 +169,8 @@ def _p1(pb: Problem, design: Design, res: SimResult, trace: list[dict], backend:
         m = round(sol.dt / h)
         xh = _xhat(pb, res, a["j"], min(a["j"] + ocp.N * m, n))
         for q in range(a["j"] + m, min(j_end, a["j"] + ocp.N * m), m):
+            if out.violated:
+                return  # one violation decides the run; the fresh solves are the cost
             e = design.norm_P(pb, pb.errors.error(log.x[q], xh[q - a["j"]]), log.x_d[q])
             if e > (design.r - design.d) * math.exp(-design.L * (sol.t0 + design.T - q * h)):
                 continue

@@ -63,7 +63,7 @@ def test_P2_reports_an_error_above_the_bound(toy2, run) -> None:  # noqa: ANN001
     res, trace = run
     from dataclasses import replace
 
-    small = replace(res.design, wbar=res.design.wbar * 1e-3)
+    small = res.design.replace(wbar_gain=res.design.wbar_gain * 1e-3)
     r = check_run(pb, small, res, trace, properties=("P2",)).results["P2"]
     assert r.violated and "measured" in r.detail
 
