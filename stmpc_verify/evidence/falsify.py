@@ -224,7 +224,9 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
         else:
             r = falsify(scenario, design, eta=e, budget=budget, seed=seed, jobs=jobs,
                         duration=duration, properties=properties)
-        steps.append({"eta": e, "counterexamples": [s.prop for s in r.counterexamples]})
+        steps.append({"eta": e, "counterexamples": [s.prop for s in r.counterexamples],
+                      "details": {s.prop: s.found["detail"] for s in r.counterexamples
+                                  if s.found is not None}})
         return bool(r.counterexamples)
 
     if probe(lo):

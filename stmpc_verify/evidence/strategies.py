@@ -45,7 +45,7 @@ def initial_state(space: Space, rho: float, direction: np.ndarray) -> np.ndarray
 def x0_strategy(space: Space) -> st.SearchStrategy[np.ndarray]:
     nx = space.problem.model.nx
     unit = st.floats(-1.0, 1.0, allow_nan=False)
-    rho = st.one_of(st.floats(1.0, space.rho_max), st.floats(0.0, 1.0), st.floats(0.9, 1.0))
+    rho = st.one_of(st.floats(1.05, space.rho_max), st.floats(0.0, 1.0), st.floats(0.9, 1.0))
     return st.builds(lambda rho, v: initial_state(space, rho, np.array(v)),
                      rho, st.lists(unit, min_size=nx, max_size=nx))
 
