@@ -15,8 +15,24 @@ from .run import Example, run_example
 __all__ = ["PROPERTIES", "Example", "RunEvidence", "attach", "check_run", "run_example"]
 
 
-def attach(*args, **kwargs):  # noqa: ANN002,ANN003,ANN201
-    """:func:`stmpc_verify.evidence.attach.attach` (imported lazily)."""
+def attach(cert, budget: int = 20, **options):  # noqa: ANN001,ANN003,ANN201
+    """Attach the falsifier's evidence to a certificate (docs/evidence.md §4).
+
+    Parameters
+    ----------
+    cert : Certificate
+        A certificate (its scenario and ``quantities.design`` are used).
+    budget : int
+        Examples per property.
+    **options
+        ``seed``, ``jobs``, ``search_eta``, ``eta_hi``, ``out_dir``, ``duration`` of
+        :func:`stmpc_verify.evidence.attach.attach`.
+
+    Returns
+    -------
+    Certificate
+        A copy with the ``evidence`` section and the re-decided verdict.
+    """
     from .attach import attach as _attach
 
-    return _attach(*args, **kwargs)
+    return _attach(cert, budget, **options)

@@ -67,6 +67,12 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
         Where the counterexample files ``cx-<property>-<n>.json`` go (none written without).
     duration : float, optional
         Run length of each example (default: the scenario's).
+
+    Returns
+    -------
+    Certificate
+        A copy with the ``evidence`` section; its verdict re-decided by
+        :func:`stmpc_verify.certificate.certificate_verdict`.
     """
     sc = scenario_from_data(cert.scenario)
     design = Design.from_data(cert.quantities["design"])

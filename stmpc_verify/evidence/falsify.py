@@ -135,7 +135,36 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
             seed: int = 0, jobs: int = -1, duration: float | None = None,
             backend: str | None = None, properties: tuple[str, ...] = PROPERTIES
             ) -> FalsifyResult:
-    """Search every property in parallel (joblib processes, ``jobs`` as in joblib)."""
+    """Search counterexamples to each property in parallel (docs/evidence.md §3).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    design : Design
+    eta : float, optional
+        Plant disturbance bound (default the design's ``eta``).
+    budget : int
+        Examples per property (rejected draws count against it).
+    seed : int
+        Root of ``SeedSequence(seed).spawn``: one child seed per property (recorded).
+    jobs : int
+        joblib worker processes (``-1``: all cores; ``1``: in this process).
+    duration : float, optional
+        Run length of each example (default the scenario's).
+    backend : str, optional
+        OCP backend.
+    properties : tuple of str
+        Which of P1-P5 to search.
+
+    Returns
+    -------
+    FalsifyResult
+
+    Raises
+    ------
+    ScenarioError
+        For a budget below 1 or a bad ``eta``.
+    """
     from joblib import Parallel, delayed
 
     if budget < 1:
@@ -181,7 +210,24 @@ def write_results(res: FalsifyResult, out: Path, scenario: Scenario, extra: dict
 
 def replay(path: str | Path, scenario: Scenario | None = None
            ) -> tuple[dict[str, Any], float, Example]:
-    """Re-run a counterexample file; returns its data, the replayed excess and the run.
+    """Re-run a counterexample file (docs/evidence.md §3).
+
+    Parameters
+    ----------
+    path : path
+        A ``cx-<property>-<n>.json`` file.
+    scenario : Scenario, optional
+        If given, the file must have been found on it (same sha256).
+
+    Returns
+    -------
+    data : dict
+        The file's content.
+    excess : float
+        The property's excess in the replayed run (equal to ``data["excess"]`` to 1e-9 when
+        reproduced).
+    example : Example
+        The replayed run.
 
     Raises
     ------
@@ -213,8 +259,27 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
                first: FalsifyResult | None = None,
                properties: tuple[str, ...] = PROPERTIES) -> dict[str, Any]:
     """Smallest ``eta`` at which the falsifier finds a counterexample within ``budget``
-    (bisection in ``log eta`` between the design's ``eta`` and ``eta_hi``, which is doubled
-    until a counterexample is found, at most 8 times). ``eta_falsified = None`` if none."""
+    (docs/evidence.md §4): bisection in ``log eta`` between the design's ``eta`` and ``eta_hi``
+    (doubled, at most 8 times, until a counterexample is found).
+
+    Parameters
+    ----------
+    scenario, design : Scenario, Design
+    eta_hi : float
+        First upper end.
+    budget, seed, jobs, duration, properties
+        As in :func:`falsify`.
+    iterations : int
+        Bisection steps after bracketing.
+    first : FalsifyResult, optional
+        A finished run at the design's ``eta`` (reused as the lower probe).
+
+    Returns
+    -------
+    dict
+        ``eta_falsified`` (``None`` if no counterexample up to the last upper end) and
+        ``steps`` (every probe: ``eta``, the properties with a counterexample, details).
+    """
     lo, hi = (first.eta if first is not None else design.eta), max(eta_hi, design.eta)
     steps: list[dict[str, Any]] = []
 

@@ -124,7 +124,26 @@ def lemma1_bound(design: Design, e0: float, tau: np.ndarray) -> np.ndarray:
 def check_run(problem: Problem, design: Design, res: SimResult, trace: list[dict],
               backend: str = "ipopt", properties: tuple[str, ...] = PROPERTIES) -> RunEvidence:
     """Evaluate P1-P5 (or those in ``properties``; the others stay not exercised) on one run
-    (docs/evidence.md §1)."""
+    (docs/evidence.md §1).
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+        The design the run used (``res.design``: with the run's ``eta``).
+    res : SimResult
+        The run.
+    trace : list of dict
+        The controller's inspection trace (``simulate(..., trace=[])``).
+    backend : str
+        OCP backend of P1's re-check and fresh solves.
+    properties : tuple of str
+        Which properties to evaluate.
+
+    Returns
+    -------
+    RunEvidence
+    """
     ev = RunEvidence()
     R = ev.results
     if "P1" in properties:

@@ -29,8 +29,28 @@ def run_example(problem: Problem, design: Design, x0: np.ndarray, signal: Piecew
                 seed: int = 0, properties: tuple[str, ...] = PROPERTIES) -> Example:
     """Simulate the STMPC of ``design`` from ``x0`` under ``signal`` and check P1-P5.
 
-    ``signal.eta`` is the plant's declared bound (the design is re-derived with it, as in
-    :func:`stmpc_verify.simulate.simulate`)."""
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    x0 : (nx,) array
+        Initial state.
+    signal : PiecewiseSignal
+        Admissible disturbance; ``signal.eta`` is the plant's declared bound (the design is
+        re-derived with it, as in :func:`stmpc_verify.simulate.simulate`).
+    duration : float, optional
+        Run length (default the scenario's).
+    backend : str, optional
+        OCP backend (default the scenario's).
+    seed : int
+        Recorded in the summary (the signal carries the randomness).
+    properties : tuple of str
+        Which properties to evaluate.
+
+    Returns
+    -------
+    Example
+    """
     trace: list[dict] = []
     res = simulate(problem, design, "stmpc", duration=duration, eta=signal.eta, seed=seed,
                    backend=backend, x0=np.asarray(x0, float), disturbance=signal, trace=trace)

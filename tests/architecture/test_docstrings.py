@@ -11,7 +11,8 @@ import re
 import pytest
 
 #: The public API: the names each module exports in ``__all__``.
-PUBLIC_MODULES = ["stmpc_verify", "stmpc_verify.certify", "stmpc_verify.offline.design"]
+PUBLIC_MODULES = ["stmpc_verify", "stmpc_verify.certify", "stmpc_verify.offline.design",
+                  "stmpc_verify.evidence"]
 #: Further public names: module -> names (modules without ``__all__``).
 PUBLIC_NAMES = {
     "stmpc_verify.design": ["Design", "make_design", "wbar_gain", "ConstantEvidence"],
