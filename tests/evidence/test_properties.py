@@ -61,7 +61,6 @@ def test_P1_reports_a_plan_violating_10(toy2, run) -> None:  # noqa: ANN001
 def test_P2_reports_an_error_above_the_bound(toy2, run) -> None:  # noqa: ANN001
     pb, d = toy2
     res, trace = run
-    from dataclasses import replace
 
     small = res.design.replace(wbar_gain=res.design.wbar_gain * 1e-3)
     r = check_run(pb, small, res, trace, properties=("P2",)).results["P2"]
