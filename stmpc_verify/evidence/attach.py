@@ -14,7 +14,8 @@ from typing import Any
 from ..certificate import Certificate, certificate_verdict
 from ..design import Design
 from ..scenario import scenario_from_data
-from .falsify import FalsifyResult, eta_search, falsify, write_results
+from .falsify import FalsifyResult, eta_search, falsify, operating_box, write_results
+from .properties import STATE_PROPERTIES
 
 METHOD = ("falsifier: hypothesis search (one find per property, shrinking) over initial states "
           "in and outside X_r and admissible piecewise-constant, bang-bang, sinusoidal and zero "
@@ -62,7 +63,9 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
     jobs : int
         joblib worker processes (``-1``: all cores).
     search_eta : bool
-        Also bisect on ``eta`` (``eta_falsified``; upper end ``eta_hi``, default 100 x eta).
+        Also bisect on ``eta`` (``eta_falsified``, over the state properties P1-P5 -- P2r, the
+        trigger rule's bookkeeping, fails as soon as the grid cannot honour the rule, which the
+        certificate's ``trigger.grid`` check bounds; upper end ``eta_hi``, default 100 x eta).
     out_dir : path, optional
         Where the counterexample files ``cx-<property>-<n>.json`` go (none written without).
     duration : float, optional
@@ -77,13 +80,15 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
     sc = scenario_from_data(cert.scenario)
     design = Design.from_data(cert.quantities["design"])
     eta_max = cert.quantities.get("eta_max")
+    box = operating_box(cert.quantities)
     res = falsify(sc, design, eta=design.eta, budget=budget, seed=seed, jobs=jobs,
-                  duration=duration)
+                  duration=duration, box=box)
     search = None
     if search_eta:
         hi = eta_hi if eta_hi is not None else 100 * max(design.eta, 1e-12)
         search = eta_search(sc, design, eta_hi=hi, budget=budget, seed=seed, jobs=jobs,
-                            duration=duration, first=res)
+                            duration=duration, first=res, box=box,
+                            properties=STATE_PROPERTIES)
     files: list[str] = []
     if out_dir is not None:
         summary = write_results(res, Path(out_dir), sc, {"certificate": cert.name})

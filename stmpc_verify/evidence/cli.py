@@ -35,7 +35,7 @@ def _cfg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eta-hi", type=float, default=None,
                    help="upper end of the eta bisection (default 100 x eta)")
     p.add_argument("--properties", default=",".join(PROPERTIES),
-                   help="comma-separated subset of P1,P2,P3,P4,P5 (default all)")
+                   help="comma-separated subset of P1,P2,P2r,P3,P4,P5 (default all)")
     p.add_argument("--set", dest="updates", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field (repeatable)")
 
@@ -43,7 +43,7 @@ def _cfg(p: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> int:
     from ..certificate import load_certificate
     from ..runtime_cli import load_design, load_run_problem
-    from .falsify import eta_search, falsify, write_results
+    from .falsify import eta_search, falsify, operating_box, write_results
 
     if args.budget < 1:
         raise ScenarioError("--budget", f"must be an integer >= 1, got {args.budget}")
@@ -64,18 +64,20 @@ def _run(args: argparse.Namespace) -> int:
     problem = load_run_problem(args)
     sc = problem.scenario
     design = load_design(problem, args.certificate)
-    eta_max = None
+    eta_max, box = None, None
     if args.certificate is not None:
-        eta_max = load_certificate(args.certificate).quantities.get("eta_max")
+        cert = load_certificate(args.certificate)
+        eta_max, box = cert.quantities.get("eta_max"), operating_box(cert.quantities)
     out = Path(args.out or f"falsify-{sc.name}")
     res = falsify(sc, design, eta=args.eta, budget=args.budget, seed=args.seed, jobs=args.jobs,
-                  duration=args.duration, properties=props)
+                  duration=args.duration, properties=props, box=box)
     extra: dict = {"design_eta": design.eta, "eta_max": eta_max, "budget": args.budget,
                    "seed": args.seed, "certificate": args.certificate}
     if args.eta_search:
         hi = args.eta_hi if args.eta_hi is not None else 100 * max(res.eta, 1e-12)
         es = eta_search(sc, design, eta_hi=hi, budget=args.budget, seed=args.seed,
-                        jobs=args.jobs, duration=args.duration, first=res, properties=props)
+                        jobs=args.jobs, duration=args.duration, first=res, properties=props,
+                        box=box)
         ef = es["eta_falsified"]
         es["ratio"] = (ef / eta_max) if (ef is not None and eta_max) else None
         extra["eta_search"] = es

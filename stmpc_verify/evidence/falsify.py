@@ -69,9 +69,19 @@ def precondition_holds(ex: Example) -> bool:
                 and not ex.result.log.soft[0])
 
 
+def operating_box(quantities: dict[str, Any]) -> tuple[list[float], list[float]] | None:
+    """The certificate's Lipschitz operating set as an error box ``(z_lower, z_upper)`` (the
+    scope of its claim; docs/evidence.md §2), or ``None`` if it is not a reference box."""
+    o = (quantities.get("lipschitz") or {}).get("operating_set") or {}
+    if o.get("kind") != "reference-box" or "z_lower" not in o:
+        return None
+    return list(o["z_lower"]), list(o["z_upper"])
+
+
 def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], prop: str,
                     eta: float, budget: int, seed: int, duration: float | None,
-                    backend: str | None) -> Search:
+                    backend: str | None, box: tuple[list[float], list[float]] | None = None
+                    ) -> Search:
     """Randomised search for a counterexample to ``prop`` (runs in a worker process)."""
     from hypothesis import HealthCheck, Phase, settings
     from hypothesis import find as hfind
@@ -81,7 +91,7 @@ def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], 
     pb = build(sc)
     design = Design.from_data(design_data)
     dur = float(duration if duration is not None else sc.simulation.duration)
-    space = Space(pb, design, eta, dur)
+    space = Space(pb, design, eta, dur, box=box)
     out = Search(prop, seed=seed)
     tic = time.perf_counter()
 
@@ -133,8 +143,8 @@ def counterexample_data(sc: Scenario, design: Design, ex: Example, prop: str, se
 
 def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, budget: int = 50,
             seed: int = 0, jobs: int = -1, duration: float | None = None,
-            backend: str | None = None, properties: tuple[str, ...] = PROPERTIES
-            ) -> FalsifyResult:
+            backend: str | None = None, properties: tuple[str, ...] = PROPERTIES,
+            box: tuple[list[float], list[float]] | None = None) -> FalsifyResult:
     """Search counterexamples to each property in parallel (docs/evidence.md §3).
 
     Parameters
@@ -155,6 +165,9 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
         OCP backend.
     properties : tuple of str
         Which of P1-P5 to search.
+    box : (lower, upper), optional
+        Initial errors are clipped into this box (the certificate's Lipschitz operating set,
+        :func:`operating_box`): the certificate claims nothing outside it.
 
     Returns
     -------
@@ -172,9 +185,10 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
     e = design.eta if eta is None else float(eta)
     if not math.isfinite(e) or e < 0:
         raise ScenarioError("eta", f"must be a finite number >= 0, got {eta}")
-    seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(seed).spawn(
-        len(properties))]
-    args = [(scenario.to_data(), design.to_data(), p, e, budget, s, duration, backend)
+    # one child per property of PROPERTIES, so a property's seed does not depend on the subset
+    children = np.random.SeedSequence(seed).spawn(len(PROPERTIES))
+    seeds = [int(children[PROPERTIES.index(p)].generate_state(1)[0]) for p in properties]
+    args = [(scenario.to_data(), design.to_data(), p, e, budget, s, duration, backend, box)
             for p, s in zip(properties, seeds, strict=True)]
     if jobs == 1 or len(args) == 1:
         found = [search_property(*a) for a in args]
@@ -257,7 +271,8 @@ def replay(path: str | Path, scenario: Scenario | None = None
 def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int, seed: int,
                jobs: int, iterations: int = 6, duration: float | None = None,
                first: FalsifyResult | None = None,
-               properties: tuple[str, ...] = PROPERTIES) -> dict[str, Any]:
+               properties: tuple[str, ...] = PROPERTIES,
+               box: tuple[list[float], list[float]] | None = None) -> dict[str, Any]:
     """Smallest ``eta`` at which the falsifier finds a counterexample within ``budget``
     (docs/evidence.md §4): bisection in ``log eta`` between the design's ``eta`` and ``eta_hi``
     (doubled, at most 8 times, until a counterexample is found).
@@ -267,7 +282,7 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
     scenario, design : Scenario, Design
     eta_hi : float
         First upper end.
-    budget, seed, jobs, duration, properties
+    budget, seed, jobs, duration, properties, box
         As in :func:`falsify`.
     iterations : int
         Bisection steps after bracketing.
@@ -288,7 +303,7 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
             r = first
         else:
             r = falsify(scenario, design, eta=e, budget=budget, seed=seed, jobs=jobs,
-                        duration=duration, properties=properties)
+                        duration=duration, properties=properties, box=box)
         steps.append({"eta": e, "counterexamples": [s.prop for s in r.counterexamples],
                       "details": {s.prop: s.found["detail"] for s in r.counterexamples
                                   if s.found is not None}})

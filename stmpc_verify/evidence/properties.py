@@ -26,10 +26,13 @@ from ..problem import Problem
 from ..simulate import SimResult
 from ..trigger import GRID_TOL
 
-PROPERTIES: tuple[str, ...] = ("P1", "P2", "P3", "P4", "P5")
+PROPERTIES: tuple[str, ...] = ("P1", "P2", "P2r", "P3", "P4", "P5")
+#: The properties of the closed loop's state (P2r is the trigger rule's own bookkeeping).
+STATE_PROPERTIES: tuple[str, ...] = ("P1", "P2", "P3", "P4", "P5")
 #: Tolerances of the checks (state / P-norm units): the solver's feasibility tolerance for
 #: P1, float rounding for the others.
-TOL: dict[str, float] = {"P1": FEAS_TOL, "P2": 1e-9, "P3": 1e-9, "P4": 1e-6, "P5": 1e-9}
+TOL: dict[str, float] = {"P1": FEAS_TOL, "P2": 1e-9, "P2r": 1e-9, "P3": 1e-9, "P4": 1e-6,
+                         "P5": 1e-9}
 
 
 @dataclass
@@ -148,8 +151,8 @@ def check_run(problem: Problem, design: Design, res: SimResult, trace: list[dict
     R = ev.results
     if "P1" in properties:
         _p1(problem, design, res, trace, backend, R["P1"])
-    if "P2" in properties:
-        _p2(problem, design, res, trace, R["P2"])
+    if "P2" in properties or "P2r" in properties:
+        _p2(problem, design, res, trace, R["P2"], R["P2r"])
     if "P3" in properties:
         _p3(problem, design, res, trace, R["P3"])
     if "P4" in properties:
@@ -223,11 +226,11 @@ def _xhat(pb: Problem, res: SimResult, j0: int, j1: int) -> np.ndarray:
 
 
 def _p2(pb: Problem, design: Design, res: SimResult, trace: list[dict],
-        out: PropertyResult) -> None:
-    """P2, inter-sample bound (Lemma 1 and rule (14), docs/math.md §5.1-5.2): measured
-    ``||x - x_hat||_P`` at every plant step after sample ``t_k^i`` is at most the design's
-    bound ``B(s - t_k^i; e_i)``, and the bound at the next event is at most the design's
-    threshold ``theta``."""
+        out: PropertyResult, rule: PropertyResult) -> None:
+    """P2, inter-sample bound (Lemma 1, docs/math.md §5.1): measured ``||x - x_hat||_P`` at
+    every plant step after sample ``t_k^i`` is at most the design's bound ``B(s - t_k^i; e_i)``.
+    P2r, the trigger rule (14) (docs/math.md §5.2): the bound at the next scheduled event is at
+    most the design's threshold ``theta`` (fails when the sensor grid cannot honour it)."""
     log = res.log
     h = log.t[1] - log.t[0]
     n = log.t.size - 1
@@ -263,7 +266,7 @@ def _p2(pb: Problem, design: Design, res: SimResult, trace: list[dict],
                                                 (j_next - jk) * h) \
                 if r["cfg"].time_varying else theta
             if not (r["next_kind"] == "trigger" and r["reason"] == "proximate"):
-                out.update(b_end - lim, log.t[j_next],
+                rule.update(b_end - lim, log.t[j_next],
                            f"bound {b_end:.6g} at the next event vs threshold {lim:.6g} "
                            f"(sample i={r['i']} at t={log.t[j]:.3f} s)")
 

@@ -28,10 +28,12 @@ class Space:
     eta: float
     duration: float
     rho_max: float = 6.0
+    box: tuple[list[float], list[float]] | None = None
 
 
 def initial_state(space: Space, rho: float, direction: np.ndarray) -> np.ndarray:
-    """``x0 = x_d(0) + T(x_d)^T e`` with ``||e||_P = rho r`` along ``direction``."""
+    """``x0 = x_d(0) + T(x_d)^T e`` with ``||e||_P = rho r`` along ``direction``; the
+    inertial error clipped into ``space.box`` when one is given."""
     pb, d = space.problem, space.design
     xd0 = np.asarray(pb.reference.state(0.0), float).ravel()
     v = np.asarray(direction, float)
@@ -39,7 +41,10 @@ def initial_state(space: Space, rho: float, direction: np.ndarray) -> np.ndarray
     if nv == 0.0:
         v, nv = np.eye(v.size)[0], float(np.sqrt(d.P[0, 0]))
     e = v * (rho * d.r / nv)
-    return xd0 + d.frame_matrix(pb, xd0).T @ e
+    xe = d.frame_matrix(pb, xd0).T @ e
+    if space.box is not None:
+        xe = np.clip(xe, space.box[0], space.box[1])
+    return xd0 + xe
 
 
 def x0_strategy(space: Space) -> st.SearchStrategy[np.ndarray]:

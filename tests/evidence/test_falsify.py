@@ -17,7 +17,7 @@ def found(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
     """Falsify the toy far above its certified eta (2e-4): counterexamples exist there."""
     out = tmp_path_factory.mktemp("fals")
     res = run_cli("falsify", TOY, "--eta", "0.5", "--budget", "3", "--duration", "1",
-                  "--jobs", "1", "--seed", "4", "--properties", "P2,P3", "--out", str(out))
+                  "--jobs", "1", "--seed", "4", "--properties", "P2,P2r", "--out", str(out))
     return out, res
 
 

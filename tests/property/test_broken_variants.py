@@ -23,7 +23,7 @@ from stmpc_verify.evidence.strategies import Space, example_strategy
 from stmpc_verify.ocp import OCP
 
 #: Run lengths: P1/P2 need the first plan (T = 1 s); P5 needs the terminal phase only.
-DURATION = {"P1": 1.0, "P2": 1.0, "P5": 0.5}
+DURATION = {"P1": 1.0, "P2": 1.0, "P2r": 1.0, "P5": 0.5}
 #: Examples hypothesis may try before giving up (each variant is found well within it).
 BUDGET = 150
 
@@ -57,7 +57,7 @@ def _falsify(pb, design, prop: str):  # noqa: ANN001,ANN202
     return ex
 
 
-def test_threshold_doubled_breaks_P2(toy, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
+def test_threshold_doubled_breaks_P2r(toy, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
     _sc, pb, design = toy
     orig = stmpc_mod.trigger_config
 
@@ -66,8 +66,8 @@ def test_threshold_doubled_breaks_P2(toy, monkeypatch: pytest.MonkeyPatch) -> No
         return dataclasses.replace(cfg, theta=2 * cfg.theta)
 
     monkeypatch.setattr(stmpc_mod, "trigger_config", doubled)
-    ex = _falsify(pb, design, "P2")
-    assert "threshold" in ex.evidence.results["P2"].detail
+    ex = _falsify(pb, design, "P2r")
+    assert "threshold" in ex.evidence.results["P2r"].detail
 
 
 def test_sqrt_dropped_from_wbar_breaks_P2(toy, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
