@@ -197,17 +197,61 @@ def _p1(pb: Problem, design: Design, res: SimResult, trace: list[dict], backend:
             if e > (design.r - design.d) * math.exp(-design.L * (sol.t0 + design.T - q * h)):
                 continue
             fresh = ocp.solve(log.x[q], q * h, sol.shifted((q - a["j"]) // m))
-            _p1_at(pb, design, ocp, sol, log.x[q], q * h, fresh.success, out)
+            _p1_at(pb, design, ocp, sol, log.x[q], q * h, fresh.success, out, h)
         if b is not None:
-            _p1_at(pb, design, ocp, sol, b["x"], b["j"] * h, bool(b["hard_success"]), out)
+            q = b["j"]
+            e = design.norm_P(pb, pb.errors.error(log.x[q], xh[min(q - a["j"], len(xh) - 1)]),
+                              log.x_d[q]) if q - a["j"] < len(xh) else math.inf
+            lim = (design.r - design.d) * math.exp(-design.L * (sol.t0 + design.T - q * h))
+            if e <= lim:
+                _p1_at(pb, design, ocp, sol, b["x"], q * h, bool(b["hard_success"]), out, h)
+            else:  # Lemma 3's premise fails (P2/P2r say why); the hard solve must still work
+                out.update(-1.0 if b["hard_success"] else 1.0, q * h,
+                           f"measured error {e:.3g} above Lemma 3's premise {lim:.3g}; hard "
+                           f"OCP {'feasible' if b['hard_success'] else 'INFEASIBLE'}")
+
+
+def candidate_exact(problem: Problem, design: Design, sol: OCPSolution, x_next: np.ndarray,
+                    t_next: float, h: float) -> tuple[np.ndarray, float]:
+    """The proof's candidate for a trigger **off** the control grid (Lemma 3, docs/math.md
+    §5.5): the previous plan's inputs by time while they last, then ``tau_d + kappa`` updated
+    every plant step, rolled out with the plant's nominal step ``h`` from ``x(t_{k+1})``.
+    Returns its states at the OCP nodes ``t_{k+1} + j dt`` and its largest input-bound excess."""
+    pb = problem
+    N, dt = sol.u.shape[0], sol.dt
+    m = round(dt / h)
+    w0 = np.zeros(pb.model.nw)
+    t_end = sol.t0 + N * dt
+    x = np.array(x_next, float)
+    nodes = [x.copy()]
+    over = -math.inf
+    for q in range(N * m):
+        s = t_next + q * h
+        if s < t_end - 1e-9 * h:
+            u = np.clip(sol.u[int(math.floor((s - sol.t0) / dt + 1e-9))], pb.model.u_lb,
+                        pb.model.u_ub)
+        else:
+            xd = np.asarray(pb.reference.state(s), float).ravel()
+            ud = np.asarray(pb.reference.input(s), float).ravel()
+            u = ud + design.kappa(pb, pb.errors.error(x, xd), xd)
+        over = max(over, float(np.max(u - pb.model.u_ub)), float(np.max(pb.model.u_lb - u)))
+        x = np.asarray(pb.plant_step(x, u, w0)).ravel()
+        if (q + 1) % m == 0:
+            nodes.append(x.copy())
+    return np.array(nodes), over
 
 
 def _p1_at(pb: Problem, design: Design, ocp, sol: OCPSolution, x: np.ndarray,  # noqa: ANN001
-           t1: float, hard_ok: bool, out: PropertyResult) -> None:
+           t1: float, hard_ok: bool, out: PropertyResult, h: float | None = None) -> None:
     m10, node = constraint10_margin(pb, design, sol.x, sol.t0, sol.dt)
-    X, U = candidate(pb, design, sol, x, t1)
-    xd, _ud = ocp.reference_window(t1)
-    viol = ocp.violation(X, U, np.zeros(ocp.N), x, xd)
+    shift = (t1 - sol.t0) / sol.dt
+    if h is None or abs(shift - round(shift)) < 1e-9:
+        X, U = candidate(pb, design, sol, x, t1)
+        xd, _ud = ocp.reference_window(t1)
+        viol = ocp.violation(X, U, np.zeros(ocp.N), x, xd)
+    else:  # off the control grid: the exact candidate (not zero-order hold on the new grid)
+        X, viol = candidate_exact(pb, design, sol, x, t1, h)
+        viol = max(viol, 0.0)
     c10, cnode = constraint10_margin(pb, design, X, t1, sol.dt)
     excess = max(m10, c10, viol if viol > 0 else -math.inf, -math.inf if hard_ok else 1.0)
     out.update(excess, t1, f"plan (10) margin {m10:.3g} at node {node}; candidate "
