@@ -27,9 +27,6 @@ The shipped audit is :mod:`stmpc_verify.certify.audit`, the ``eta_max`` search a
 from __future__ import annotations
 
 import platform
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
 
@@ -45,6 +42,8 @@ from ..conditions import h5_initial_feasibility, lyapunov_region
 from ..errors import ScenarioError, SolverError
 from ..offline.design import design_from_terminal
 from ..problem import build
+from ..progress import ProgressCallback
+from ..progress import Stages as _Stages
 from ..scenario import Scenario, load_scenario
 from .closed_forms import closed_forms, quantities
 from .common import THEOREM1_SAMPLES, VERSIONED, StageData, seeds
@@ -67,30 +66,12 @@ def versions() -> dict[str, str]:
     return out
 
 
-#: ``progress(stage, text, seconds)``: ``seconds`` is ``None`` when the stage starts.
-ProgressFn = Callable[[str, str, "float | None"], None]
+#: ``progress(stage, text, seconds)``: ``seconds`` is ``None`` when the stage starts (the
+#: timer is :class:`stmpc_verify.progress.Stages`, the display :class:`~stmpc_verify.progress.
+#: Progress`).
+ProgressFn = ProgressCallback
 
 FAIL_FAST_REASON = "not computed: fail-fast (an earlier stage failed a required check)"
-
-
-class _Stages:
-    """Times named stages and reports them to a progress callback."""
-
-    def __init__(self, progress: ProgressFn | None) -> None:
-        self.progress = progress
-        self.timings: dict[str, float] = {}
-
-    @contextmanager
-    def stage(self, name: str, text: str) -> Iterator[None]:
-        if self.progress is not None:
-            self.progress(name, text, None)
-        tic = time.perf_counter()
-        try:
-            yield
-        finally:   # the end event also when the stage raises (bad input, Ctrl-C)
-            self.timings[name] = time.perf_counter() - tic
-            if self.progress is not None:
-                self.progress(name, text, self.timings[name])
 
 
 class _FailFast(Exception):

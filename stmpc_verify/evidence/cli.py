@@ -29,7 +29,8 @@ def _cfg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="search seed (default 0)")
     p.add_argument("--jobs", type=int, default=-1, help="worker processes (default: all cores)")
     p.add_argument("--duration", type=float, default=None, help="run length (default: scenario)")
-    p.add_argument("--out", default=None, help="output folder (default falsify-<scenario>)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default stmpc-verify-out/falsify-<scenario>)")
     p.add_argument("--eta-search", action="store_true",
                    help="bisect on eta for the smallest eta with a counterexample")
     p.add_argument("--eta-hi", type=float, default=None,
@@ -42,7 +43,7 @@ def _cfg(p: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from ..certificate import load_certificate
-    from ..runtime_cli import load_design, load_run_problem
+    from ..runtime_cli import WORK_DIR, load_design, load_run_problem
     from .falsify import eta_search, falsify, operating_box, write_results
 
     if args.budget < 1:
@@ -68,7 +69,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.certificate is not None:
         cert = load_certificate(args.certificate)
         eta_max, box = cert.quantities.get("eta_max"), operating_box(cert.quantities)
-    out = Path(args.out or f"falsify-{sc.name}")
+    out = Path(args.out or WORK_DIR / f"falsify-{sc.name}")
     res = falsify(sc, design, eta=args.eta, budget=args.budget, seed=args.seed, jobs=args.jobs,
                   duration=args.duration, properties=props, box=box)
     extra: dict = {"design_eta": design.eta, "eta_max": eta_max, "budget": args.budget,
