@@ -1,4 +1,5 @@
 """Runtime subcommands: ``simulate`` and ``compare`` (registered with :mod:`stmpc_verify.cli`).
+Over 400 lines: two subcommands with their figures (``simulate --replay``: docs/evidence.md §3).
 
 ``stmpc-verify simulate SCENARIO [--controller NAME] [--duration S] [--eta X] [--seed N]
 [--out DIR] [--certificate CERT] [--backend B] [--set KEY=VALUE ...]`` writes into ``DIR``
@@ -330,36 +331,16 @@ def _cfg_simulate(p: argparse.ArgumentParser) -> None:
                    help="stmpc (default), periodic, bound-stmpc, tube")
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--replay", default=None, metavar="FILE",
-                   help="replay a falsifier counterexample cx-*.json (same violation to 1e-9)")
-
-
-def _run_replay(args: argparse.Namespace) -> int:
-    """``simulate SCENARIO --replay FILE``: re-run a counterexample and compare its excess."""
-    from .evidence.falsify import REPLAY_TOL, replay
-
-    problem = load_run_problem(args)
-    data, excess, ex = replay(args.replay, problem.scenario)
-    want = float(data["excess"])
-    ok = abs(excess - want) <= REPLAY_TOL
-    out = Path(args.out or WORK_DIR / f"replay-{Path(args.replay).stem}")
-    ex.result.log.save(out)
-    atomic_write_json(out / "summary.json", ex.result.summary)
-    if not args.no_figures:
-        write_figures(ex.result.log, ex.result.summary, problem, out)
-    print(f"replay {Path(args.replay).name}: {data['property']} excess {excess:.12g} "
-          f"(file: {want:.12g}, |diff| = {abs(excess - want):.3g}) -> "
-          f"{'reproduced' if ok else 'NOT reproduced'} to {REPLAY_TOL:g}; "
-          f"{ex.evidence.results[data['property']].detail}")
-    return EXIT_OK if ok else 1
+    p.add_argument("--replay", metavar="FILE", help="replay a falsifier counterexample cx-*.json")
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
     from .controllers import CONTROLLERS
+    from .evidence.cli import run_replay
     from .simulate import simulate
 
     if args.replay is not None:
-        return _run_replay(args)
+        return run_replay(args)
     if args.controller not in CONTROLLERS:
         raise ScenarioError("--controller", f"unknown controller {args.controller!r} "
                             f"(known: {', '.join(CONTROLLERS)})")

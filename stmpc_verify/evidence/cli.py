@@ -19,6 +19,28 @@ from ..errors import ScenarioError
 from .properties import PROPERTIES
 
 
+def run_replay(args: argparse.Namespace) -> int:
+    """``simulate SCENARIO --replay FILE``: re-run a counterexample and compare its excess."""
+    from ..io import atomic_write_json
+    from ..runtime_cli import WORK_DIR, load_run_problem, write_figures
+    from .falsify import REPLAY_TOL, replay
+
+    problem = load_run_problem(args)
+    data, excess, ex = replay(args.replay, problem.scenario)
+    want = float(data["excess"])
+    ok = abs(excess - want) <= REPLAY_TOL
+    out = Path(args.out or WORK_DIR / f"replay-{Path(args.replay).stem}")
+    ex.result.log.save(out)
+    atomic_write_json(out / "summary.json", ex.result.summary)
+    if not args.no_figures:
+        write_figures(ex.result.log, ex.result.summary, problem, out)
+    print(f"replay {Path(args.replay).name}: {data['property']} excess {excess:.12g} "
+          f"(file: {want:.12g}, |diff| = {abs(excess - want):.3g}) -> "
+          f"{'reproduced' if ok else 'NOT reproduced'} to {REPLAY_TOL:g}; "
+          f"{ex.evidence.results[data['property']].detail}")
+    return EXIT_OK if ok else EXIT_NOT_CERTIFIED
+
+
 def _cfg(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="built-in name or path to a .toml file")
     p.add_argument("--certificate", default=None, metavar="CERT",
