@@ -29,11 +29,11 @@ def _result(found: bool) -> FalsifyResult:
     return FalsifyResult(2e-4, {"P2": s, "P5": Search("P5", examples=7, best=-1.0)})
 
 
-def test_shipped_verdicts_follow_the_rule_without_evidence() -> None:
+def test_shipped_verdicts_follow_the_rule() -> None:
     for path in sorted((ROOT / "certificates").glob("*.json")):
         c = Certificate.from_data(json.loads(path.read_text()))
         bound = c.quantities["design"]["bound"]
-        assert certificate_verdict(c.checks, bound)[0] == c.verdict, path.name
+        assert certificate_verdict(c.checks, bound, c.evidence)[0] == c.verdict, path.name
 
 
 def test_counterexample_at_certified_eta_decertifies() -> None:
