@@ -260,7 +260,10 @@ class Certificate(BaseModel):
         raise KeyError(cid)
 
     def to_data(self) -> dict[str, Any]:
-        return self.model_dump(mode="json", by_alias=True)
+        data = self.model_dump(mode="json", by_alias=True)
+        if data.get("evidence") is None:
+            data.pop("evidence", None)  # optional section: absent rather than null
+        return data
 
     def to_json(self) -> str:
         """Indented JSON with arrays of numbers kept on one line (readable diffs, small
