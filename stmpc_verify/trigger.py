@@ -47,11 +47,13 @@ class TriggerConfig:
     Attributes
     ----------
     form : str
-        Bound form (``gronwall``, ``paper-literal``, ``paper-linexp``).
+        Bound form (``gronwall``, ``paper-literal``, ``paper-linexp``, ``lognorm``).
     theta : float
         Constant threshold (rule (14)) in the chosen reading.
     L, wbar, eta, lam_max_P : float
-        Lipschitz constant (P-norm), ``||n||_P`` bound, ``eta`` and ``lambda_max(P)``.
+        Growth constant of the bound form (the P-norm Lipschitz constant, or the log-norm
+        ``mu`` for ``lognorm``: ``design.growth``), ``||n||_P`` bound, ``eta`` and
+        ``lambda_max(P)``.
     r, d, T : float
         Terminal radius, terminal-constraint level, horizon.
     delta_s : float
@@ -135,6 +137,8 @@ def _bound(cfg: TriggerConfig, e0: float, tau: float) -> float:
         return float(bounds.lemma1_bound_gronwall(e0, tau, cfg.L, cfg.wbar))
     if cfg.form == "paper-linexp":
         return float(bounds.lemma1_bound_linexp(e0, tau, cfg.L, cfg.wbar))
+    if cfg.form == "lognorm":
+        return float(bounds.lemma1_bound_lognorm(e0, tau, cfg.L, cfg.wbar))
     return float(bounds.lemma1_bound_paper(e0, tau, cfg.L, cfg.eta, cfg.lam_max_P))
 
 

@@ -25,7 +25,11 @@ def closed_forms(problem: Problem, design: Design, fc: dict[str, Any],
         lam_max_QP=fc["lam_max_QP"], wbar_unit=fc["wbar_unit"], wneed_unit=fc["wneed_unit"],
         bound=design.bound, lhs_taus=lhs.get("taus"), lhs=lhs.get("lhs"),
         lhs_samples=lhs.get("solved"), lhs_seed=lhs.get("seed"),
-        lhs_reason=lhs.get("reason", ""), delta_s=problem.scenario.trigger.sampling_period)
+        lhs_reason=lhs.get("reason", ""), delta_s=problem.scenario.trigger.sampling_period,
+        mu=design.mu,
+        mu_label=str(data.quantities.get("lipschitz", {}).get("used_mu", {}).get("source", "")),
+        mu_evidence=(None if design.mu_evidence is None
+                     else Evidence(design.mu_evidence.check_level)))
     checks = closed_form_checks(inp)
     if problem.scenario.trigger.threshold == "time-varying":
         checks = [_not_for_time_varying(c) for c in checks]
@@ -73,6 +77,8 @@ def inputs_from_data(d: dict[str, Any]) -> ClosedFormInputs:
     """
     kw = dict(d)
     kw["L_evidence"] = Evidence(kw["L_evidence"])
+    if kw.get("mu_evidence") is not None:
+        kw["mu_evidence"] = Evidence(kw["mu_evidence"])
     for k in ("lhs_taus", "lhs"):
         if kw.get(k) is not None:
             kw[k] = np.asarray(kw[k], float)
