@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, find, settings
 import stmpc_verify.bounds as bounds_mod
 import stmpc_verify.controllers.base as base_mod
 import stmpc_verify.controllers.stmpc as stmpc_mod
+import stmpc_verify.ocp.core as core_mod
 from stmpc_verify.design import make_design
 from stmpc_verify.evidence.falsify import precondition_holds
 from stmpc_verify.evidence.run import run_example
@@ -102,7 +103,7 @@ def test_kappa_gain_halved_breaks_P5(toy, monkeypatch: pytest.MonkeyPatch) -> No
 def test_constraint10_dropped_breaks_P1(toy, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
     """(10) removed from the OCP: its ``d`` parameter and its numpy re-check both relaxed."""
     _sc, pb, design = toy
-    pv, b10 = OCP._param_values, OCP.bound10
+    pv, check = OCP._param_values, core_mod.violation
 
     def loose(self, x, xd, ud):  # noqa: ANN001,ANN202
         v = pv(self, x, xd, ud)
@@ -110,7 +111,8 @@ def test_constraint10_dropped_breaks_P1(toy, monkeypatch: pytest.MonkeyPatch) ->
         return v
 
     monkeypatch.setattr(OCP, "_param_values", loose)
-    monkeypatch.setattr(OCP, "bound10", lambda self: b10(self) * 1e3)
+    monkeypatch.setattr(core_mod, "violation", lambda pb_, d_, X, U, S, x, xd, b10, *a, **k:
+                        check(pb_, d_, X, U, S, x, xd, b10 * 1e3, *a, **k))
     ex = _falsify(pb, design, "P1")
     assert "plan (10) margin" in ex.evidence.results["P1"].detail
 
