@@ -1,4 +1,5 @@
 """Runtime subcommands: ``simulate`` and ``compare`` (registered with :mod:`stmpc_verify.cli`).
+Over 400 lines: two subcommands with their figures (``simulate --replay``: docs/evidence.md §3).
 
 ``stmpc-verify simulate SCENARIO [--controller NAME] [--duration S] [--eta X] [--seed N]
 [--out DIR] [--certificate CERT] [--backend B] [--set KEY=VALUE ...]`` writes into ``DIR``
@@ -332,12 +333,16 @@ def _cfg_simulate(p: argparse.ArgumentParser) -> None:
                    help="stmpc (default), periodic, bound-stmpc, tube")
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--replay", metavar="FILE", help="replay a falsifier counterexample cx-*.json")
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
     from .controllers import CONTROLLERS
+    from .evidence.cli import run_replay
     from .simulate import simulate
 
+    if args.replay is not None:
+        return run_replay(args)
     if args.controller not in CONTROLLERS:
         raise ScenarioError("--controller", f"unknown controller {args.controller!r} "
                             f"(known: {', '.join(CONTROLLERS)})")

@@ -12,7 +12,7 @@ import pytest
 
 #: The public API: the names each module exports in ``__all__``.
 PUBLIC_MODULES = ["stmpc_verify", "stmpc_verify.certify", "stmpc_verify.offline.design",
-                  "stmpc_verify.tune"]
+                  "stmpc_verify.tune", "stmpc_verify.evidence"]
 #: Further public names: module -> names (modules without ``__all__``).
 PUBLIC_NAMES = {
     "stmpc_verify.design": ["Design", "make_design", "wbar_gain", "ConstantEvidence"],
