@@ -1,10 +1,12 @@
 """Inter-sample error bounds, trigger threshold and minimum inter-trigger time.
 
-The one place for the formulas of paper Lemma 1, rule (14) and Lemma 2 (spec sec. 5.1-5.3),
+The one place for the formulas of paper Lemma 1, rule (14) and Lemma 2 (docs/math.md §5.1-5.3),
 shared by the runtime trigger and the offline conditions. Each reading is its own function:
 
-* ``paper-literal``: the formulas as printed (spec flags them [ERROR]); reproduced, never trusted.
-* ``paper-linexp``: the paper-consistent linear-times-exponential bound (spec [RECON]).
+* ``paper-literal``: the formulas as printed (docs/math.md shows where they are wrong);
+  reproduced, never trusted.
+* ``paper-linexp``: the paper-consistent linear-times-exponential bound (a reconstruction,
+  docs/math.md §5.1).
 * ``gronwall``: the sharp Gronwall bound (recommended default).
 * ``lognorm``: the Gronwall bound with the one-sided Lipschitz constant (log-norm) ``mu`` of
   the frame-corrected Jacobian in place of ``L``, valid for ``mu`` of either sign
@@ -49,7 +51,7 @@ def phi(g: float, tau: float | np.ndarray):
 
 
 def w_bar(P: np.ndarray, eta: float, basis: np.ndarray | None = None) -> float:
-    """Bound on ``||n||_P`` given ``||n||_2 <= eta`` (spec sec. 5.1).
+    """Bound on ``||n||_P`` given ``||n||_2 <= eta`` (docs/math.md §5.1).
 
     ``sqrt(lambda_max(P)) * eta``; with ``basis`` (orthonormal basis ``U`` of the range of the
     disturbance channel) the sharper ``sqrt(lambda_max(U^T P U)) * eta``.
@@ -61,7 +63,7 @@ def w_bar(P: np.ndarray, eta: float, basis: np.ndarray | None = None) -> float:
 # -- Lemma 1 ------------------------------------------------------------------------------------
 def lemma1_bound_gronwall(e0: float, tau: float | np.ndarray, L: float, wbar: float):
     """Sharp Gronwall bound ``B_G = e0 e^{L tau} + (w_bar / L)(e^{L tau} - 1)``
-    (Lemma 1, spec sec. 5.1 "Recommended")."""
+    (Lemma 1, docs/math.md §5.1 "Recommended")."""
     g = np.exp(L * np.asarray(tau))
     return e0 * g + wbar / L * (g - 1.0)
 
@@ -75,7 +77,7 @@ def lemma1_bound_lognorm(e0: float, tau: float | np.ndarray, mu: float, wbar: fl
 
 
 def lemma1_bound_linexp(e0: float, tau: float | np.ndarray, L: float, wbar: float):
-    """Paper-consistent Lemma 1 bound ``B_le = (e0 + w_bar tau) e^{L tau}`` (spec sec. 5.1
+    """Paper-consistent Lemma 1 bound ``B_le = (e0 + w_bar tau) e^{L tau}`` (docs/math.md §5.1
     [RECON]; the form used in proof eq. (19))."""
     tau = np.asarray(tau)
     return (e0 + wbar * tau) * np.exp(L * tau)
@@ -83,7 +85,7 @@ def lemma1_bound_linexp(e0: float, tau: float | np.ndarray, L: float, wbar: floa
 
 def lemma1_bound_paper(e0: float, tau: float | np.ndarray, l_f: float, eta: float,
                        lam_max_P: float):
-    """Lemma 1 as printed: ``e0 e^{l_f tau} + eta lambda_max(P) tau`` (spec sec. 5.1 [ERROR]:
+    """Lemma 1 as printed: ``e0 e^{l_f tau} + eta lambda_max(P) tau`` (docs/math.md §5.1 [ERROR]:
     not a valid bound; the disturbance term must grow like ``(e^{L tau} - 1)/L``)."""
     tau = np.asarray(tau)
     return e0 * np.exp(l_f * tau) + eta * lam_max_P * tau
@@ -91,21 +93,21 @@ def lemma1_bound_paper(e0: float, tau: float | np.ndarray, l_f: float, eta: floa
 
 # -- rule (14): threshold ------------------------------------------------------------------------
 def threshold(r: float, d: float, L: float, T: float) -> float:
-    """Consistent trigger threshold ``theta = (r - d) e^{-L T}`` (rule (14), spec sec. 5.2
+    """Consistent trigger threshold ``theta = (r - d) e^{-L T}`` (rule (14), docs/math.md §5.2
     [RECON]); P-norm units, delivers step (20): ``||e(t_{k+1})||_P e^{L T} <= r - d``.
     With the log-norm form ``L`` is ``mu`` (either sign; docs/bound-forms.md §2)."""
     return (r - d) * math.exp(-L * T)
 
 
 def threshold_time_varying(r: float, d: float, L: float, T: float, s_minus_tk: float) -> float:
-    """Less conservative variant ``theta(s) = (r - d) e^{-L (t_k + T - s)}`` (spec sec. 5.2)."""
+    """Less conservative variant ``theta(s) = (r - d) e^{-L (t_k + T - s)}`` (docs/math.md §5.2)."""
     return (r - d) * math.exp(-L * (T - s_minus_tk))
 
 
 def threshold_paper(r: float, d: float, eta: float, lam_max_P: float, l_f: float,
                     T: float) -> float:
     """Threshold of rule (14) as printed: ``(r - d) / (eta sqrt(lambda_max(P)) e^{l_f T})``
-    (spec sec. 5.2 [ERROR]: units of time, compared against a P-norm)."""
+    (docs/math.md §5.2 [ERROR]: units of time, compared against a P-norm)."""
     return (r - d) / (eta * math.sqrt(lam_max_P) * math.exp(l_f * T))
 
 
@@ -115,7 +117,7 @@ def next_sample_interval(e0: float, theta: float, L: float, wbar: float,
                          lam_max_P: float = 1.0) -> float:
     """``t_k^{i+1} - t_k^i = inf{tau > 0 : B(tau) >= theta}`` for the chosen bound form.
 
-    * ``gronwall``: ``(1/L) ln((theta + w/L) / (e0 + w/L))`` (spec sec. 5.2).
+    * ``gronwall``: ``(1/L) ln((theta + w/L) / (e0 + w/L))`` (docs/math.md §5.2).
     * ``paper-linexp``: ``[(b/L) W((L theta / b) e^{L a / b}) - a] / b``, ``a = e0, b = w``.
     * ``paper-literal``: root of ``e0 e^{l_f tau} + eta lambda_max(P) tau = theta`` (``theta``
       then is :func:`threshold_paper`, ``L`` is ``l_f``).
@@ -181,7 +183,7 @@ def _root(g, theta: float, L: float) -> float:  # noqa: ANN001
 def delta_min_paper(r: float, d: float, l_f: float, eta: float, lam_max_P: float,
                     T: float) -> float:
     """Lemma 2 as printed: ``(1/l_f) ln(1 + (r - d) l_f / (eta^2 sqrt(lambda_max(P)) e^{l_f T}))``
-    (spec sec. 5.3 [PAPER]/[ERROR]: eta^2 is dimensionally wrong)."""
+    (docs/math.md §5.3 [PAPER]/[ERROR]: eta^2 is dimensionally wrong)."""
     if eta == 0:
         return math.inf
     return math.log1p((r - d) * l_f / (eta**2 * math.sqrt(lam_max_P) * math.exp(l_f * T))) / l_f
@@ -189,7 +191,7 @@ def delta_min_paper(r: float, d: float, l_f: float, eta: float, lam_max_P: float
 
 def delta_min_gronwall(r: float, d: float, L: float, wbar: float, T: float) -> float:
     """Consistent Lemma 2: ``delta_min = (1/L) ln(1 + L (r - d) e^{-L T} / w_bar)``
-    (spec sec. 5.3 [RECON]; equals the first sampling interval of the Gronwall rule)."""
+    (docs/math.md §5.3 [RECON]; equals the first sampling interval of the Gronwall rule)."""
     if wbar == 0:
         return math.inf
     return math.log1p(L * threshold(r, d, L, T) / wbar) / L
@@ -197,7 +199,7 @@ def delta_min_gronwall(r: float, d: float, L: float, wbar: float, T: float) -> f
 
 def delta_min_linexp(r: float, d: float, L: float, wbar: float, T: float) -> float:
     """Lemma 2 with the linear-exp bound: ``W(L (r - d) e^{-L T} / w_bar) / L``
-    (spec sec. 5.3)."""
+    (docs/math.md §5.3)."""
     if wbar == 0:
         return math.inf
     return float(np.real(lambertw(L * threshold(r, d, L, T) / wbar))) / L

@@ -2,7 +2,7 @@
 
 A certificate (schema ``stmpc-verify/certificate/1``, JSON Schema shipped as
 ``stmpc_verify/schemas/certificate-1.json``) records, for one resolved scenario, every condition
-of the paper (spec sec. 5) in its printed and its consistent form, each as a :class:`Check` with
+of the paper (docs/math.md §5) in its printed and its consistent form, each as a :class:`Check` with
 the evidence level it reached. The certificate's ``verdict`` is decided by
 :func:`certificate_verdict` alone, from the table :func:`required_checks`:
 
@@ -167,10 +167,10 @@ def inconclusive_check(*, id: str, condition: str, form: Form, title: str, equat
 def required_checks(bound: str = "gronwall") -> dict[str, Evidence]:
     """Which checks a ``certified`` verdict needs, and at which evidence level.
 
-    The consistent forms (spec sec. 5) of every condition the feasibility and stability proofs
+    The consistent forms (docs/math.md §5) of every condition the feasibility and stability proofs
     use, for the trigger bound form ``bound`` in use (``gronwall``, ``paper-linexp`` or
     ``paper-literal``). The paper's printed forms are reported beside them but are never
-    required (several are vacuous or invalid, spec sec. 5 [ERROR]).
+    required (several are vacuous or invalid, docs/math.md §5 [ERROR]).
     """
     reading = {"gronwall": "gronwall", "paper-linexp": "linexp",
                "paper-literal": "paper-literal", "lognorm": "lognorm"}[bound]

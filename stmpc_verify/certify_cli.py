@@ -97,16 +97,23 @@ def _cfg_audit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--case", action="append", default=None,
                    help="only this built-in case (repeatable; default paper-case1, paper-case2)")
     p.add_argument("--quiet", action="store_true", help="no per-stage progress on stderr")
+    p.add_argument("--evidence-budget", type=int, default=None,
+                   help="falsifier examples per property attached to each certificate "
+                        "(default 5; 0: no evidence section)")
 
 
 def _run_audit(args: argparse.Namespace) -> int:
     from .certify import AUDIT_CASES, run_audit
+    from .certify.audit import EVIDENCE_BUDGET
     from .progress import progress_for
 
+    budget = EVIDENCE_BUDGET if args.evidence_budget is None else args.evidence_budget
+    if budget < 0:
+        raise ScenarioError("--evidence-budget", f"must be >= 0, got {budget}")
     prog = progress_for(args.quiet, "audit")
     try:
         run_audit(args.certificates, args.reports, tuple(args.case or AUDIT_CASES),
-                  progress=prog)
+                  progress=prog, evidence_budget=budget)
     finally:
         prog.close()
     return EXIT_OK

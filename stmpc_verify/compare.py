@@ -1,4 +1,4 @@
-"""Table 2: the four controllers on one scenario, plant and disturbance (spec sec. 7, 8).
+"""Table 2: the four controllers on one scenario, plant and disturbance (docs/math.md §7, 8).
 
 :func:`run_compare` runs ``stmpc``, ``bound-stmpc``, ``periodic`` and ``tube`` with the same
 design, seed and ``eta`` and collects, per controller, the counts and metrics of
@@ -28,7 +28,7 @@ COMPARE_SCHEMA = "stmpc-verify/compare/1"
 #: Controllers in the order of the paper's Table 2.
 ORDER: tuple[str, ...] = ("stmpc", "bound-stmpc", "periodic", "tube")
 
-#: The paper's Table 2 (OCP solves before entering the terminal set), Case I (spec sec. 7).
+#: The paper's Table 2 (OCP solves before entering the terminal set), Case I (docs/math.md §7).
 PAPER_TABLE2: dict[str, int] = {"stmpc": 30, "bound-stmpc": 74, "periodic": 180, "tube": 180}
 
 #: Summary keys copied into ``compare.json`` per controller.
@@ -193,7 +193,7 @@ def table2_discussion(data: dict[str, Any]) -> list[str]:
                 f"({_t(c[n]['t_enter_Xr'])}, after {row['solves_before_Xr']} solves). "
                 "The paper's 180 therefore matches the *total* count of an 18 s run at 0.1 s, "
                 "not a count before entering X_r; the 18 s and 0.1 s are themselves inferred "
-                "from this very number (spec sec. 7), so this match is by construction.")
+                "from this very number (docs/math.md §7), so this match is by construction.")
     dmin = math.inf if ds["delta_min"] is None else ds["delta_min"]  # null = infinite
     dcap = ds["delta_min_capped"]
     ds_s = data.get("sampling_period", 0.01)
@@ -210,7 +210,7 @@ def table2_discussion(data: dict[str, Any]) -> list[str]:
             f"- `bound-stmpc` triggers every min(delta_min, T) = {dcap:.4g} s, {floor_txt} "
             f"(delta_min = {dmin:.4g} s with L = {ds['L']:.4g}, w_bar = {ds['wbar']:.4g}). "
             "The paper's 74 solves in 18 s need a mean interval of 0.243 s, which depends on "
-            "the paper's unreported eta, r and the meaning of its l_f (spec sec. 7: e.g. "
+            "the paper's unreported eta, r and the meaning of its l_f (docs/math.md §7: e.g. "
             "eta ~ 0.011 with the corrected delta_min, l_f = 1.86 as a P-norm constant and "
             f"w_bar = sqrt(lambda_max(P)) eta at r = 0.2). Here it solves {row['ocp_solves']} "
             f"times, {row['solves_before_Xr']} of them before X_r (entered: "
@@ -252,10 +252,10 @@ def table2_discussion(data: dict[str, Any]) -> list[str]:
             "counts before X_r are small for every controller with a feasible OCP.")
     out += [
         "",
-        "The paper does not report what these counts depend on (spec sec. 8): the control / "
+        "The paper does not report what these counts depend on (docs/math.md §8): the control / "
         "sampling period, the simulation length, R, r (alpha), eta and the disturbance "
         "signal, whether its l_f = 1.86 is a 2-norm or P-norm constant, and the exact "
-        "formulations of the comparators [31], [36], [41] (emulated here as spec sec. 8 "
+        "formulations of the comparators [31], [36], [41] (emulated here as docs/math.md §8 "
         "describes). A count that matches is therefore evidence of consistent *assumptions*, "
         "not a reproduction; a count that differs is not by itself an error of either side.",
     ]

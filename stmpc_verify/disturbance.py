@@ -1,4 +1,4 @@
-"""Bounded disturbance profiles (spec sec. 8).
+"""Bounded disturbance profiles (docs/math.md §8).
 
 Every profile returns the physical disturbance ``w(t)`` (for the AUV ``n_r``, in N / Nm);
 the state-space disturbance is ``n = G w`` and every profile guarantees ``||G w(t)||_2 <= eta``
@@ -8,7 +8,7 @@ no draw can exceed ``eta``.
 Profiles:
 
 * ``sinusoidal`` (default): ``rho * [sin(0.5 t) + 0.5, cos(0.3 t), 0.1 sin(0.25 t)]`` for a
-  3-channel model (spec sec. 8), or ``sin(w_i t + phi_i)`` with fixed ``w_i, phi_i`` per
+  3-channel model (docs/math.md §8), or ``sin(w_i t + phi_i)`` with fixed ``w_i, phi_i`` per
   channel for others; ``rho`` scaled so that ``max ||G w|| = eta``.
 * ``constant``: a constant current ``w = c * direction`` with ``||G w|| = eta``.
 * ``random``: a seeded random smooth signal (sum of random sinusoids), scaled and clipped.

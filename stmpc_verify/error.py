@@ -1,8 +1,8 @@
-"""Tracking-error system (spec sec. 3; paper eqs. (4)-(5)).
+"""Tracking-error system (docs/math.md §3; paper eqs. (4)-(5)).
 
 ``x_e = x - x_d`` with angle errors wrapped to ``(-pi, pi]``;
 ``f_e(x_e, u_e, n; t) = f(x_d + x_e, u_d + u_e, 0) - f(x_d, u_d, 0) + n``.
-Optionally the reference-frame error ``e = T(x_d) x_e`` (spec sec. 3, "Frame remark").
+Optionally the reference-frame error ``e = T(x_d) x_e`` (docs/math.md §3, "Frame remark").
 """
 
 from __future__ import annotations

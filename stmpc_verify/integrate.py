@@ -1,6 +1,6 @@
 """Fixed-step RK4 with substeps under zero-order-hold inputs (CasADi), for plant and prediction.
 
-The same discretisation is used for the plant (spec sec. 8: h = 0.01 s) and for the nominal
+The same discretisation is used for the plant (docs/math.md §8: h = 0.01 s) and for the nominal
 prediction that feeds the sampling error, so integrator mismatch never looks like disturbance.
 """
 

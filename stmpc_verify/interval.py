@@ -1,4 +1,5 @@
-"""Sound interval enclosures of CasADi ``SX`` functions (spec sec. 5, 6: sound Lipschitz bounds).
+"""Sound interval enclosures of CasADi ``SX`` functions (sound Lipschitz bounds;
+docs/math.md §6.4).
 
 The algorithm of an ``SX`` :class:`casadi.Function` (its list of scalar instructions:
 ``f.instruction_id(k)``, ``f.instruction_input(k)``, ``f.instruction_output(k)``,

@@ -1,6 +1,6 @@
 """Planar reference paths ``p_d(t) = [x_d(t), y_d(t)]`` as CasADi expressions.
 
-Built-in kinds (spec sec. 7): ``sine`` (Case I), ``figure-eight`` (Case II, with the sign
+Built-in kinds (docs/math.md §7): ``sine`` (Case I), ``figure-eight`` (Case II, with the sign
 option), ``line``, ``circle``; and ``expr``: user expressions in ``t`` parsed by a small
 whitelisting parser over Python's :mod:`ast` (never ``eval``).
 """

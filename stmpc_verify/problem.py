@@ -75,7 +75,7 @@ class Problem:
 
     @cached_property
     def plant_step(self) -> ca.Function:
-        """RK4 over one plant step (spec sec. 8: h = 0.01 s), ``(x, u, w) -> x+``."""
+        """RK4 over one plant step (docs/math.md §8: h = 0.01 s), ``(x, u, w) -> x+``."""
         return rk4_function(self.model, self.scenario.simulation.plant_step, 1)
 
     def rollout(self, x0: np.ndarray, U: np.ndarray, grid: str = "control") -> np.ndarray:

@@ -120,7 +120,7 @@ class WeightsSpec(_Strict):
 
 
 class HorizonSpec(_Strict):
-    """Prediction horizon and OCP grid (spec sec. 4, 8)."""
+    """Prediction horizon and OCP grid (docs/math.md §4, 8)."""
 
     T: float = Field(0.7, gt=0, description="prediction horizon (s)")
     control_period: float = Field(0.1, gt=0, description="ZOH / OCP grid period (s)")
@@ -147,7 +147,8 @@ class InputsSpec(_Strict):
 
 
 class DisturbanceSpec(_Strict):
-    """Declared bound ``eta`` on ``||n||_2`` and the profile used in simulation (spec sec. 8)."""
+    """Declared bound ``eta`` on ``||n||_2`` and the profile used in simulation
+    (docs/math.md §8)."""
 
     eta: float = Field(0.003, ge=0,
                        description="bound on ||G w||_2 (units of dx/dt); at most ETA_LIMIT")
@@ -167,7 +168,7 @@ class DisturbanceSpec(_Strict):
 
 
 class TerminalSpec(_Strict):
-    """Terminal ingredients (spec sec. 5.4, 6): region ``X_r``, ``d = alpha r``, design method.
+    """Terminal ingredients (docs/math.md §5.4, 6): region ``X_r``, ``d = alpha r``, design method.
 
     Give two of ``r``, ``alpha``, ``d`` (all three must be consistent).
     """
@@ -221,7 +222,7 @@ class TerminalSpec(_Strict):
 
 
 class LipschitzSpec(_Strict):
-    """Lipschitz-constant settings (spec sec. 5, 6)."""
+    """Lipschitz-constant settings (docs/math.md §5, 6)."""
 
     paper_value: float | None = Field(None, gt=0, description="l_f printed in the paper")
     operating_set: Literal["reference-box", "absolute-box"] = "reference-box"
@@ -250,7 +251,7 @@ class LipschitzSpec(_Strict):
 
 
 class TriggerSpec(_Strict):
-    """Self-triggering rule (spec sec. 5.2, 8)."""
+    """Self-triggering rule (docs/math.md §5.2, 8)."""
 
     bound: Literal["gronwall", "paper-literal", "paper-linexp", "lognorm"] = "gronwall"
     sampling_period: float = Field(0.01, gt=0, description="sensor grid delta_s (s)")
@@ -262,7 +263,7 @@ class TriggerSpec(_Strict):
 
 
 class SolverSpec(_Strict):
-    """OCP solver settings (spec sec. 4, 8)."""
+    """OCP solver settings (docs/math.md §4, 8)."""
 
     backend: Literal["ipopt", "fatrop", "sqp", "fast"] = "ipopt"
     tol: float = Field(1e-8, gt=0)

@@ -1,4 +1,4 @@
-"""Closed-loop simulation: plant, disturbance, controller, log and summary (spec sec. 7, 8).
+"""Closed-loop simulation: plant, disturbance, controller, log and summary (docs/math.md §7, 8).
 
 The plant is the scenario's model integrated by classical RK4 at ``simulation.plant_step``
 (``problem.plant_step``, one RK4 step per plant step), inputs held (zero-order hold) on each

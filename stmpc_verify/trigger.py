@@ -1,4 +1,4 @@
-"""Self-trigger rule (14) and the sampling termination rule (spec sec. 5.2, 8).
+"""Self-trigger rule (14) and the sampling termination rule (docs/math.md §5.2, 8).
 
 Pure functions, no solver and no plant: the controllers in :mod:`stmpc_verify.controllers`
 call them after every OCP solve and at every sampling instant.
@@ -10,8 +10,8 @@ error ``e_i = ||x(t_k^i) - x_hat(t_k^i; t_k)||_P`` (``e_0 = 0``):
 
 1. the continuous-time next instant ``t_k^i + tau`` with ``tau = inf{tau > 0 : B(tau) >= theta}``
    comes from :func:`stmpc_verify.bounds.next_sample_interval` (constant threshold) or from a
-   root of ``B(tau) - theta(s)`` (time-varying threshold, spec sec. 5.2 "optional");
-2. it is **floored** to the sensor grid (spec sec. 8: flooring keeps the bound conservative);
+   root of ``B(tau) - theta(s)`` (time-varying threshold, docs/math.md §5.2 "optional");
+2. it is **floored** to the sensor grid (docs/math.md §8: flooring keeps the bound conservative);
 3. termination [RECON]: if ``i >= 1`` and (``tau < epsilon_s`` or the floored interval is 0),
    the next trigger is *now*, ``t_{k+1} = t_k^i``; if the floored instant reaches
    ``t_k + T``, ``t_{k+1} = t_k + T`` (the cap);
@@ -19,7 +19,7 @@ error ``e_i = ||x(t_k^i) - x_hat(t_k^i; t_k)||_P`` (``e_0 = 0``):
    grid: the next sample is taken one grid step later and the decision is flagged
    ``grid_violation`` (the bound is then exceeded between samples; the simulator counts it).
 
-``epsilon_s`` defaults to ``min(delta_s, delta_min / 2)`` (spec sec. 8); it must be smaller
+``epsilon_s`` defaults to ``min(delta_s, delta_min / 2)`` (docs/math.md §8); it must be smaller
 than ``delta_min`` or ``i = 0`` could terminate (Zeno).
 """
 
@@ -96,13 +96,13 @@ def grid_steps(length: float, step: float, field: str) -> int:
 
 
 def default_epsilon(delta_s: float, delta_min: float) -> float:
-    """``epsilon_s = min(delta_s, delta_min / 2)`` (spec sec. 8, "sufficiently proximate")."""
+    """``epsilon_s = min(delta_s, delta_min / 2)`` (docs/math.md §8, "sufficiently proximate")."""
     return min(delta_s, delta_min / 2.0)
 
 
 def trigger_config(design: Design, *, delta_s: float, epsilon: float | None = None,
                    threshold: str = "constant") -> TriggerConfig:
-    """Collect the trigger constants of ``design`` (spec sec. 5.2, 8).
+    """Collect the trigger constants of ``design`` (docs/math.md §5.2, 8).
 
     Raises
     ------
@@ -143,7 +143,7 @@ def _bound(cfg: TriggerConfig, e0: float, tau: float) -> float:
 
 
 def continuous_interval(cfg: TriggerConfig, e_i: float, s_i: float) -> float:
-    """``tau = t_k^{i+1} - t_k^i`` in continuous time (rule (14), spec sec. 5.2).
+    """``tau = t_k^{i+1} - t_k^i`` in continuous time (rule (14), docs/math.md §5.2).
 
     Parameters
     ----------
@@ -207,8 +207,8 @@ class Decision:
 def decide(cfg: TriggerConfig, e_i: float, i: int, steps_i: int) -> Decision:
     """Next sampling instant or trigger after sample ``i`` at ``t_k + steps_i delta_s``.
 
-    Implements rule (14) with flooring and the termination rule (spec sec. 5.2 [RECON],
-    sec. 8); see the module docstring.
+    Implements rule (14) with flooring and the termination rule (docs/math.md §5.2 [RECON],
+    §8); see the module docstring.
     """
     if i < 0 or steps_i < 0 or steps_i > cfg.T_steps:
         raise ValueError(f"bad sample index i={i}, steps_i={steps_i}")
@@ -244,14 +244,15 @@ def sample_instants(cfg: TriggerConfig, errors: np.ndarray | None = None) -> lis
         i, steps = i + 1, dec.steps
 
 
-# -- dual mode (spec sec. 8) ----------------------------------------------------------------------
+# -- dual mode (docs/math.md §8) ---------------------------------------------------------
 def enters_terminal_set(norm_P_xe: float, r: float) -> bool:
-    """Dual-mode switch test on the **measured** error: ``||x_e||_P <= r`` (spec sec. 8; the
+    """Dual-mode switch test on the **measured** error: ``||x_e||_P <= r`` (docs/math.md §8; the
     paper's line 1 tests the predicted error, the measured one is the implementable choice)."""
     return bool(norm_P_xe <= r)
 
 
 def terminal_input(u_d: np.ndarray, kappa: np.ndarray, u_lb: np.ndarray,
                    u_ub: np.ndarray) -> np.ndarray:
-    """``tau = tau_d + kappa(x_e)`` saturated componentwise to ``[u_lb, u_ub]`` (spec sec. 8)."""
+    """``tau = tau_d + kappa(x_e)`` saturated componentwise to ``[u_lb, u_ub]``
+    (docs/math.md §8)."""
     return np.clip(np.asarray(u_d, float) + np.asarray(kappa, float), u_lb, u_ub)

@@ -1,4 +1,4 @@
-"""Lemma 1 bounds, rule (14) and Lemma 2 (spec sec. 5.1-5.3): closed forms against numerical
+"""Lemma 1 bounds, rule (14) and Lemma 2 (docs/math.md §5.1-5.3): closed forms against numerical
 root finding and against the formulas written out by hand from the spec."""
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ def test_round_trip(problem) -> None:  # noqa: ANN001
 
 def test_reference_frame_norm_is_rotation_invariant(problem) -> None:  # noqa: ANN001
     """Equal x/y weights without cross terms: inertial and reference-frame norms agree
-    (spec sec. 3, "Frame remark")."""
+    (docs/math.md §3, "Frame remark")."""
     d_ref = make_design(problem, problem.P_given, np.zeros((3, 6)), L=1.0, L_source="t",
                         frame="reference")
     d_in = make_design(problem, problem.P_given, np.zeros((3, 6)), L=1.0, L_source="t",

@@ -1,4 +1,4 @@
-"""Error coordinates (spec sec. 3): heading wrap, f_e, frame map."""
+"""Error coordinates (docs/math.md §3): heading wrap, f_e, frame map."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Falcon model: CasADi dynamics against an independent numpy implementation of spec sec. 2,
+"""Falcon model: CasADi dynamics against an independent numpy implementation of docs/math.md §2,
 Jacobians against finite differences, and the Model contract for user factories."""
 
 from __future__ import annotations
@@ -12,13 +12,13 @@ from hypothesis import strategies as st
 from stmpc_verify.errors import ScenarioError
 from stmpc_verify.models import FALCON_PARAMS, falcon, load_model
 
-# Spec sec. 2 table, typed in again here (not imported) so the oracle is independent.
+# docs/math.md §2 table, typed in again here (not imported) so the oracle is independent.
 M_U, M_V, M_R = 116.0 + 167.6, 116.0 + 477.2, 13.1 + 15.9
 XU, YV, NR, DU, DV, DR = 26.9, 35.8, 3.5, 241.3, 503.8, 76.9
 
 
 def falcon_numpy(x: np.ndarray, tau: np.ndarray, n_r: np.ndarray) -> np.ndarray:
-    """Spec sec. 2 in matrix form: eta_dot = S(psi) nu, M nu_dot + C nu + D nu = tau + n_r."""
+    """docs/math.md §2 in matrix form: eta_dot = S(psi) nu, M nu_dot + C nu + D nu = tau + n_r."""
     psi, nu = x[2], x[3:]
     u, v, r = nu
     S = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1]])

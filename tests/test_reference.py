@@ -1,4 +1,4 @@
-"""References: x_d, tau_d satisfy the nominal model along every built-in path (spec sec. 3)."""
+"""References: x_d, tau_d satisfy the nominal model along every built-in path (docs/math.md §3)."""
 
 from __future__ import annotations
 

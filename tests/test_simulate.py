@@ -1,4 +1,4 @@
-"""Simulator, log format and summary (spec sec. 7, 8)."""
+"""Simulator, log format and summary (docs/math.md §7, 8)."""
 
 from __future__ import annotations
 

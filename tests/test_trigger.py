@@ -1,4 +1,4 @@
-"""Self-trigger rule (14), flooring and termination (spec sec. 5.2, 8): unit tests.
+"""Self-trigger rule (14), flooring and termination (docs/math.md §5.2, 8): unit tests.
 
 Oracles: the Lemma-1 bound formulas written out here from the spec (not taken from the code
 under test) and solved by scipy's ``brentq``.
@@ -37,7 +37,7 @@ def make(bound: str = "gronwall", *, L: float = 1.86, eta: float = 0.05, r: floa
                   wbar_gain=wb / eta if eta > 0 else 0.0, bound=bound)
 
 
-# spec sec. 5.1 / 5.2, written out independently
+# docs/math.md §5.1 / 5.2, written out independently
 def b_gronwall(e0, tau, L, w):  # noqa: ANN001,ANN201
     return e0 * math.exp(L * tau) + w / L * (math.exp(L * tau) - 1)
 

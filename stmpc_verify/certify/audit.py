@@ -17,13 +17,16 @@ from .pipeline import ProgressFn, certify
 
 # -- the shipped audit ------------------------------------------------------------------------
 AUDIT_CASES = ("paper-case1", "paper-case2")
+#: The falsifier's evidence for every shipped certificate (docs/evidence.md §4): examples per
+#: property, run length (s) and the top of the eta search.
+EVIDENCE_BUDGET, EVIDENCE_DURATION, EVIDENCE_ETA_HI = 5, 4.0, 1.0
 #: Further built-in scenarios of each case, certified as they are (``<case><suffix>``).
 AUDIT_EXTRA_SUFFIXES = ("-reach",)
 
 
 def certifiable_variant(cert: Certificate, base: Scenario) -> Scenario:
     """A variant of a computed design that the conditions can certify, derived from its
-    certificate (spec sec. 5.5):
+    certificate (docs/math.md §5.5):
 
     * ``alpha`` from the necessary condition of Assumption 3, ``alpha >= exp(-c* T / 2)``:
       ``alpha = max(base alpha, exp(-c* T / 4))`` (so A3 holds once ``delta_min >= T / 2``);
@@ -87,8 +90,8 @@ def at_half_eta(cert: Certificate, sc: Scenario) -> Scenario:
 
 
 def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("reports"),
-              cases: tuple[str, ...] = AUDIT_CASES, progress: ProgressFn | None = None
-              ) -> dict[str, Certificate]:
+              cases: tuple[str, ...] = AUDIT_CASES, progress: ProgressFn | None = None,
+              evidence_budget: int = EVIDENCE_BUDGET) -> dict[str, Certificate]:
     """Regenerate every shipped certificate and report (``stmpc-verify certify-audit``).
 
     Per case: the paper's P (``<case>``), the toolkit's computed ingredients
@@ -109,6 +112,9 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
         The paper cases.
     progress : callable, optional
         The certify progress callback.
+    evidence_budget : int
+        Falsifier examples per property attached to each certificate (``0``: none); the
+        counterexample files go to ``report_dir/<name>/evidence/``.
 
     Returns
     -------
@@ -123,10 +129,19 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
         except SolverError as exc:
             print(f"{sc.name:<34} FAILED: {exc}", flush=True)
             return None
+        if evidence_budget > 0:
+            from ..evidence.attach import attach
+
+            cert = attach(cert, evidence_budget, jobs=-1, duration=EVIDENCE_DURATION,
+                          search_eta=True, eta_hi=max(100 * float(cert.quantities["eta"]),
+                                                      EVIDENCE_ETA_HI),
+                          out_dir=Path(report_dir) / sc.name / "evidence")
         write_outputs(cert, json_dir, report_dir)
         done[sc.name] = cert
+        ev = cert.evidence or {}
         print(f"{sc.name:<34} {cert.verdict:<14} eta = {cert.quantities['eta']:.4g}  "
-              f"eta_max = {cert.quantities.get('eta_max')}  ({cert.timings['total']:.1f} s)",
+              f"eta_max = {cert.quantities.get('eta_max')}  "
+              f"eta_falsified = {ev.get('eta_falsified')}  ({cert.timings['total']:.1f} s)",
               flush=True)
         return cert
 

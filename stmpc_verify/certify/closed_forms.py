@@ -40,7 +40,7 @@ def closed_forms(problem: Problem, design: Design, fc: dict[str, Any],
 
 def _not_for_time_varying(c: Check) -> Check:
     """Step (20) and the Delta-2 bound of Theorem 1 are proved for the constant threshold
-    theta only (spec sec. 5.2, 5.6): with ``trigger.threshold = "time-varying"`` their
+    theta only (docs/math.md §5.2, 5.6): with ``trigger.threshold = "time-varying"`` their
     consistent forms are not evaluated, hence ``inconclusive``."""
     if c.id not in ("rule14.consistent", "theorem1.consistent"):
         return c

@@ -1,5 +1,5 @@
 """The largest certifiable disturbance ``eta_max`` (bisection on the closed forms) and the
-``(r, eta)`` map (docs/math.md §5.7)."""
+``(r, eta)`` map (docs/math.md §5.7, §6.7)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Every condition of the paper (spec sec. 5), one small function per item and form.
+"""Every condition of the paper (docs/math.md §5), one small function per item and form.
 
 Each function takes plain numbers (or arrays) and returns a
 :class:`~stmpc_verify.certificate.Check`. Paper-form and consistent-form variants are separate
@@ -151,7 +151,7 @@ class ClosedFormInputs:
 
 
 def grid_floor(delta_min: float, T: float, delta_s: float) -> float:
-    """``min(delta_min, T)`` floored to the sensor grid ``delta_s`` (spec sec. 8: instants are
+    """``min(delta_min, T)`` floored to the sensor grid ``delta_s`` (docs/math.md §8: instants are
     floored, and termination may set ``t_{k+1} = t_k^1``); unchanged for ``delta_s = 0``."""
     x = min(delta_min, T)
     if delta_s <= 0 or x >= T:
@@ -162,12 +162,12 @@ def grid_floor(delta_min: float, T: float, delta_s: float) -> float:
 def trigger_grid(*, delta_min: float, T: float, delta_s: float, evidence: Evidence,
                  L_label: str) -> Check:
     """The rule (14) can be honoured on the sensor grid: ``min(delta_min, T) >= delta_s``
-    (spec sec. 8; below it the first sample comes late and the bound of Lemma 1 is exceeded
+    (docs/math.md §8; below it the first sample comes late and the bound of Lemma 1 is exceeded
     before it is checked)."""
     return make_check(
         id="trigger.grid", condition="rule14", form="toolkit",
         title="The trigger's first sampling interval fits the sensor grid",
-        equation="rule (14), Lemma 2; spec sec. 8", formula="min(delta_min, T) >= delta_s",
+        equation="rule (14), Lemma 2; docs/math.md §8", formula="min(delta_min, T) >= delta_s",
         value=min(delta_min, T), threshold=delta_s, sense=">=", evidence=evidence,
         method=f"closed form; L from {L_label}")
 

@@ -8,7 +8,7 @@ from ..certificate import Evidence
 
 
 def capped(delta: float, T: float) -> float:
-    """``min(delta_min, T)``: the inter-trigger time is capped at ``T`` (spec sec. 5.3)."""
+    """``min(delta_min, T)``: the inter-trigger time is capped at ``T`` (docs/math.md §5.3)."""
     return min(float(delta), float(T))
 
 

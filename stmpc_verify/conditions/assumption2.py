@@ -1,4 +1,4 @@
-"""Assumption 2 (terminal ingredients), spec sec. 5.4 and sec. 6: the Lyapunov inequality
+"""Assumption 2 (terminal ingredients), docs/math.md §5.4 and §6: the Lyapunov inequality
 ``V_dot + E <= 0`` on ``X_r`` under ``kappa``, for the nonlinear error dynamics.
 """
 
@@ -10,11 +10,11 @@ from typing import Any
 
 from ..certificate import Check, Evidence, inconclusive_check, make_check
 
-_EQ = "Assumption 2; spec sec. 5.4, sec. 6"
+_EQ = "Assumption 2; docs/math.md §5.4, §6"
 
 
 def lyapunov_structural(candidates: Sequence[dict[str, Any]], *, tol: float = 1e-9) -> Check:
-    """Input-blind directions (spec sec. 6, "A structural fact about diagonal terminal costs").
+    """Input-blind directions (docs/math.md §6, "A structural fact about diagonal terminal costs").
 
     Each candidate is a point ``x_e`` in ``X_r`` with ``vdot_spread`` (how much ``V_dot =
     2 e^T P f_e`` changes over several inputs ``u_e``, relative to its size), ``vdot`` (its value

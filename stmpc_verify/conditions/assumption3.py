@@ -1,4 +1,4 @@
-"""Assumption 3 (feasibility, Sec. 4.1), spec sec. 5.5.
+"""Assumption 3 (feasibility, Sec. 4.1), docs/math.md §5.5.
 
 From ``V(x_bar_e(t_{k+1} + T)) <= r^2 e^{-c (t_{k+1} - t_k)} <= d^2 = alpha^2 r^2`` with the
 inter-trigger time at least ``min(delta_min, T)``.
@@ -11,7 +11,7 @@ import math
 from ..certificate import Check, Evidence, make_check
 from ._common import capped, closed_form_method, ln_inv_alpha2
 
-_EQ = "Assumption 3, Sec. 4.1; spec sec. 5.5"
+_EQ = "Assumption 3, Sec. 4.1; docs/math.md §5.5"
 
 
 def assumption3_paper(*, lam_min_Q: float, lam_max_P: float, alpha: float,
@@ -19,7 +19,7 @@ def assumption3_paper(*, lam_min_Q: float, lam_max_P: float, alpha: float,
                       L_label: str = "") -> Check:
     """Assumption 3 as extracted: ``lambda_min(Q) >= ln(alpha^2) lambda_max(P) / delta_min``.
 
-    The minus sign is lost (spec sec. 5.5 [ERROR, extraction]): the right side is negative and
+    The minus sign is lost (docs/math.md §5.5 [ERROR, extraction]): the right side is negative and
     the condition holds vacuously for every ``alpha in (0, 1)``. Reported so that a reader
     sees it; never required.
     """
@@ -55,7 +55,7 @@ def assumption3_consistent(*, lam_min_Q: float, lam_max_P: float, alpha: float,
                            delta_min: float, T: float, evidence: Evidence = Evidence.ANALYTIC,
                            L_label: str = "") -> Check:
     """Consistent Assumption 3 with the paper's rate ``c = lambda_min(Q)/lambda_max(P)``:
-    ``c min(delta_min, T) >= 2 ln(1/alpha)`` (spec sec. 5.5 [RECON])."""
+    ``c min(delta_min, T) >= 2 ln(1/alpha)`` (docs/math.md §5.5 [RECON])."""
     return _a3("A3.consistent", "consistent",
                "Assumption 3 (paper's rate c = lmin(Q)/lmax(P), delta capped at T)",
                "(lmin(Q)/lmax(P))", lam_min_Q / lam_max_P, alpha, delta_min, T, evidence,
@@ -64,8 +64,8 @@ def assumption3_consistent(*, lam_min_Q: float, lam_max_P: float, alpha: float,
 
 def assumption3_sharp(*, c_star: float, alpha: float, delta_min: float, T: float,
                       evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
-    """Assumption 3 with the sharp rate ``c* = lambda_min(P^{-1/2} Q P^{-1/2})`` (spec sec.
-    5.4): ``c* min(delta_min, T) >= 2 ln(1/alpha)``. Valid because ``V_dot <= -E <=
+    """Assumption 3 with the sharp rate ``c* = lambda_min(P^{-1/2} Q P^{-1/2})`` (docs/math.md
+    §5.4): ``c* min(delta_min, T) >= 2 ln(1/alpha)``. Valid because ``V_dot <= -E <=
     -||x||_Q^2 <= -c* V`` on ``X_r`` once Assumption 2 holds."""
     return _a3("A3.sharp", "sharp", "Assumption 3 (sharp rate c*, delta capped at T)", "c*",
                c_star, alpha, delta_min, T, evidence, L_label)

@@ -1,5 +1,5 @@
-"""Conditions the feasibility proof needs that the paper does not state: H1-H5 (spec sec.
-5.4-5.5). H1-H3 have a paper form (the paper's rate ``c``, its printed ``delta_min`` and
+"""Conditions the feasibility proof needs that the paper does not state: H1-H5 (docs/math.md
+§5.4-5.5). H1-H3 have a paper form (the paper's rate ``c``, its printed ``delta_min`` and
 disturbance term, uncapped) and a consistent form; H4 and H5 exist only in the toolkit's form.
 """
 
@@ -20,7 +20,7 @@ def _h1(cid: str, form: str, title: str, delta: float, alpha: float, T: float,
         evidence: Evidence, L_label: str, text: str) -> Check:
     return make_check(
         id=cid, condition="H1", form=form, title=title,  # type: ignore[arg-type]
-        equation="(23) at s = t_k + T; spec sec. 5.5 (H1)",
+        equation="(23) at s = t_k + T; docs/math.md §5.5 (H1)",
         formula=f"{text} >= (1 - alpha) T", value=delta, threshold=(1 - alpha) * T,
         sense=">=", evidence=evidence, method=closed_form_method(L_label))
 
@@ -35,7 +35,7 @@ def h1_paper(*, delta_min_paper: float, alpha: float, T: float,
 def h1_consistent(*, delta_min: float, alpha: float, T: float,
                   evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
     """(H1): ``t_{k+1} - t_k >= (1 - alpha) T``; sufficient ``min(delta_min, T) >= (1-alpha)T``
-    (spec sec. 5.5)."""
+    (docs/math.md §5.5)."""
     return _h1("H1.consistent", "consistent", "Inter-trigger time long enough for (23)",
                capped(delta_min, T), alpha, T, evidence, L_label, "min(delta_min, T)")
 
@@ -56,7 +56,7 @@ def _h2(cid: str, form: str, title: str, delta: float, c: float, alpha: float, T
     val, t_star = h2_sup(delta, c, T)
     return make_check(
         id=cid, condition="H2", form=form, title=title,  # type: ignore[arg-type]
-        equation="Sec. 4.1, s in [t_k + T, t_{k+1} + T]; spec sec. 5.5 (H2)",
+        equation="Sec. 4.1, s in [t_k + T, t_{k+1} + T]; docs/math.md §5.5 (H2)",
         formula=f"sup_(tau in [0, d]) (T - d + tau) e^(-{text} tau / 2) <= alpha T, "
                 "d = shortest inter-trigger time",
         value=val, threshold=alpha * T, sense="<=", evidence=evidence, rtol=1e-12,
@@ -89,11 +89,11 @@ def h3_paper(*, c: float, r: float, eta: float, lam_max_P: float,
              evidence: Evidence = Evidence.ANALYTIC) -> Check:
     """Robust invariance of ``X_r`` with the paper's quantities: rate ``c`` and the printed
     Lemma-1 disturbance term ``eta lambda_max(P)``: ``c r >= 2 eta lambda_max(P)``. (The paper
-    asserts invariance without any condition on ``eta``, spec sec. 5.4.)"""
+    asserts invariance without any condition on ``eta``, docs/math.md §5.4.)"""
     return make_check(
         id="H3.paper", condition="H3", form="paper",
         title="Robust invariance of X_r (paper's rate and printed disturbance term)",
-        equation="Assumption 2 / [38]; spec sec. 5.4 (H3)",
+        equation="Assumption 2 / [38]; docs/math.md §5.4 (H3)",
         formula="c r >= 2 eta lmax(P)", value=c * r, threshold=2 * eta * lam_max_P,
         sense=">=", evidence=evidence, method="closed form")
 
@@ -101,11 +101,11 @@ def h3_paper(*, c: float, r: float, eta: float, lam_max_P: float,
 def h3_consistent(*, c_star: float, r: float, wbar: float,
                   evidence: Evidence = Evidence.ANALYTIC) -> Check:
     """(H3): ``d/dt ||x_e||_P <= -(c*/2) ||x_e||_P + w_bar`` under kappa, so ``X_r`` is robustly
-    invariant iff ``c* r >= 2 w_bar`` (spec sec. 5.4)."""
+    invariant iff ``c* r >= 2 w_bar`` (docs/math.md §5.4)."""
     return make_check(
         id="H3.consistent", condition="H3", form="sharp",
         title="Robust invariance of X_r under kappa with disturbance",
-        equation="Assumption 2 / [38]; spec sec. 5.4 (H3)",
+        equation="Assumption 2 / [38]; docs/math.md §5.4 (H3)",
         formula="c* r >= 2 w_bar", value=c_star * r, threshold=2 * wbar, sense=">=",
         evidence=evidence, method="closed form")
 
@@ -142,7 +142,7 @@ def h4_input_admissibility(*, tau_d: np.ndarray, K: np.ndarray, P: np.ndarray, r
                            u_lb: np.ndarray, u_ub: np.ndarray, times: np.ndarray | None = None,
                            evidence: Evidence = Evidence.WORST_CASE,
                            method: str = "") -> Check:
-    """(H4): ``tau_d(t) + kappa(x_e) in U`` for every ``x_e`` in ``X_r`` (spec sec. 5.4).
+    """(H4): ``tau_d(t) + kappa(x_e) in U`` for every ``x_e`` in ``X_r`` (docs/math.md §5.4).
 
     For ``kappa = -K e`` on ``{e^T P e <= r^2}`` the extreme of input ``i`` is exact:
     ``tau_d,i(t) +- r sqrt(K_i P^{-1} K_i^T)``. ``tau_d`` is given on a time grid
@@ -157,7 +157,7 @@ def h4_input_admissibility(*, tau_d: np.ndarray, K: np.ndarray, P: np.ndarray, r
     return make_check(
         id="H4.toolkit", condition="H4", form="toolkit",
         title="Terminal law keeps the input admissible on X_r",
-        equation="Assumption 2 (tau_d + kappa in U); spec sec. 5.4 (H4)",
+        equation="Assumption 2 (tau_d + kappa in U); docs/math.md §5.4 (H4)",
         formula="max_t max_i max_(x_e in X_r) [ |tau_d,i(t) + kappa_i(x_e)| - bound_i ] <= 0",
         value=float(excess[k_t, k_i]), threshold=0.0, sense="<=", evidence=evidence,
         method=method or "exact maximum over the ellipsoid, time grid", samples=tau_d.shape[0],
@@ -171,7 +171,7 @@ def h5_initial_feasibility(*, starts: Sequence[dict[str, Any]], slack: float | N
                            tol: float = 1e-6, seed: int | None = None,
                            reason: str = "") -> Check:
     """(H5): the OCP with constraint (10) and the terminal constraint is feasible at ``t_0``
-    (spec sec. 5.5, sec. 6).
+    (docs/math.md §5.5, §6).
 
     ``starts``: one record per multi-start solve with ``success`` (bool), ``status`` and
     ``violation`` (largest constraint violation of the returned point, re-checked). Holds when a
@@ -179,7 +179,7 @@ def h5_initial_feasibility(*, starts: Sequence[dict[str, Any]], slack: float | N
     OCP needs ``slack > tol``; inconclusive otherwise (no solver, or solvers disagree).
     """
     title = "OCP (6)-(10) feasible at t_0"
-    eq = "Sec. 4.1 (initial feasibility); spec sec. 5.5 (H5), sec. 6"
+    eq = "Sec. 4.1 (initial feasibility); docs/math.md §5.5 (H5), §6"
     formula = "exists u: (6)-(10) hold at t_0 (min violation over starts <= tol)"
     if not starts:
         return inconclusive_check(id="H5.toolkit", condition="H5", form="toolkit", title=title,

@@ -1,4 +1,4 @@
-"""Lemma 1 (inter-sample error bound), spec sec. 5.1: is the bound in use a valid bound?
+"""Lemma 1 (inter-sample error bound), docs/math.md §5.1: is the bound in use a valid bound?
 
 Every reading has the same ``||e_i||_P e^{L tau}`` term; they differ in the disturbance term
 ``D(tau)``. The class of systems Lemma 1 covers (``L`` a Lipschitz constant in the P-norm,
@@ -19,7 +19,7 @@ import numpy as np
 from ..certificate import Check, Evidence, make_check
 from ._common import closed_form_method
 
-_EQ = "Lemma 1, eq. (16)-(19); spec sec. 5.1"
+_EQ = "Lemma 1, eq. (16)-(19); docs/math.md §5.1"
 
 
 def _envelope(tau: np.ndarray, L: float) -> np.ndarray:
@@ -34,7 +34,7 @@ def _tau_grid(T: float) -> np.ndarray:
 
 def lemma1_paper_literal(*, L: float, T: float, lam_max_P: float, wneed_unit: float,
                          evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
-    """Lemma 1 as printed: ``D(tau) = eta lambda_max(P) tau`` (spec sec. 5.1 [ERROR]).
+    """Lemma 1 as printed: ``D(tau) = eta lambda_max(P) tau`` (docs/math.md §5.1 [ERROR]).
 
     ``D / E = lambda_max(P) L tau / (w_n (e^{L tau} - 1))`` decreases in ``tau``, so the
     minimum is at ``tau = T``. Valid for these numbers only when ``lambda_max(P)`` happens to
@@ -57,7 +57,7 @@ def lemma1_paper_literal(*, L: float, T: float, lam_max_P: float, wneed_unit: fl
 def lemma1_linexp(*, L: float, T: float, wbar_unit: float, wneed_unit: float,
                   evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
     """Paper-consistent reading ``B_le = (e0 + w_bar tau) e^{L tau}``, ``D = w_bar tau e^{L tau}``
-    (spec sec. 5.1 [RECON]).
+    (docs/math.md §5.1 [RECON]).
 
     ``D / E = (w_bar / w_n) L tau e^{L tau} / (e^{L tau} - 1)`` increases in ``tau``; its
     infimum is ``w_bar / w_n`` (``tau -> 0+``).
@@ -79,7 +79,7 @@ def lemma1_linexp(*, L: float, T: float, wbar_unit: float, wneed_unit: float,
 def lemma1_gronwall(*, L: float, T: float, wbar_unit: float, wneed_unit: float,
                     evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
     """Sharp Gronwall bound ``B_G = e0 e^{L tau} + (w_bar / L)(e^{L tau} - 1)``
-    (spec sec. 5.1 "Recommended"). ``D / E = w_bar / w_n`` for every ``tau``."""
+    (docs/math.md §5.1 "Recommended"). ``D / E = w_bar / w_n`` for every ``tau``."""
     ratio = wbar_unit / wneed_unit if wneed_unit > 0 else math.inf
     return make_check(
         id="lemma1.gronwall", condition="lemma1", form="sharp",

@@ -1,4 +1,4 @@
-"""Lemma 2 (minimum inter-trigger time), spec sec. 5.3, in its three readings.
+"""Lemma 2 (minimum inter-trigger time), docs/math.md §5.3, in its three readings.
 
 For ``r <= d`` the threshold is not positive and the trigger fires at once: ``delta_min = 0``.
 Every reading is reported uncapped (``value``) and capped at ``T`` (``data.capped``); the
@@ -11,14 +11,14 @@ from .. import bounds
 from ..certificate import Check, Evidence, make_check
 from ._common import capped, closed_form_method
 
-_EQ = "Lemma 2, eq. (16)-(17); spec sec. 5.3"
+_EQ = "Lemma 2, eq. (16)-(17); docs/math.md §5.3"
 
 
 def lemma2_paper_literal(*, r: float, d: float, l_f: float, eta: float, lam_max_P: float,
                          T: float, delta_consistent: float,
                          evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
     """Printed ``delta_min = (1/l_f) ln(1 + (r-d) l_f / (eta^2 sqrt(lmax(P)) e^{l_f T}))``
-    (spec sec. 5.3 [ERROR]: eta^2).
+    (docs/math.md §5.3 [ERROR]: eta^2).
 
     Checked as a lower bound on the first inter-trigger time of the consistent rule, which is
     ``delta_consistent`` (the Gronwall ``delta_min``): a larger value overstates it.
@@ -37,7 +37,7 @@ def lemma2_paper_literal(*, r: float, d: float, l_f: float, eta: float, lam_max_
 
 def lemma2_gronwall(*, r: float, d: float, L: float, wbar: float, T: float,
                     evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
-    """Consistent ``delta_min = (1/L) ln(1 + L (r-d) e^{-LT} / w_bar)`` (spec sec. 5.3
+    """Consistent ``delta_min = (1/L) ln(1 + L (r-d) e^{-LT} / w_bar)`` (docs/math.md §5.3
     [RECON]); it is the first sampling interval of the Gronwall rule, so it is exact as a lower
     bound. Checked: ``delta_min > 0`` (no Zeno)."""
     dm = bounds.delta_min_gronwall(r, d, L, wbar, T) if r > d else 0.0
@@ -52,7 +52,7 @@ def lemma2_gronwall(*, r: float, d: float, L: float, wbar: float, T: float,
 
 def lemma2_linexp(*, r: float, d: float, L: float, wbar: float, T: float,
                   evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
-    """Linear-exp ``delta_min = W(L (r-d) e^{-LT} / w_bar) / L`` (spec sec. 5.3); a lower
+    """Linear-exp ``delta_min = W(L (r-d) e^{-LT} / w_bar) / L`` (docs/math.md §5.3); a lower
     bound because the linear-exp bound dominates the Gronwall one. Checked: ``> 0``."""
     dm = bounds.delta_min_linexp(r, d, L, wbar, T) if r > d else 0.0
     return make_check(

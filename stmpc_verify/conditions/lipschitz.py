@@ -1,4 +1,4 @@
-"""The Lipschitz constant the trigger uses (Lemma 1, spec sec. 5, sec. 6).
+"""The Lipschitz constant the trigger uses (Lemma 1, docs/math.md §5, §6).
 
 A sampled slope ``||f(a) - f(b)||_P / ||a - b||_P`` is a lower bound on the true constant, so a
 constant below the largest sampled slope is not a Lipschitz constant (a definite failure).
@@ -12,7 +12,7 @@ import numpy as np
 
 from ..certificate import Check, Evidence, inconclusive_check, make_check
 
-_EQ = "Lemma 1 (l_f), [39]; spec sec. 5, sec. 6"
+_EQ = "Lemma 1 (l_f), [39]; docs/math.md §5, §6"
 
 
 def lipschitz_validity(*, L: float, source: str, sampled_max: float | None,
@@ -52,7 +52,7 @@ def lipschitz_validity(*, L: float, source: str, sampled_max: float | None,
 def lipschitz_paper_value(*, l_f: float, sampled_max: float | None,
                           sound: float | None) -> Check:
     """The paper's ``l_f = 1.86`` read as ``L_P`` (the paper uses it in exponents that multiply
-    P-norms, spec sec. 5) against the toolkit's constants."""
+    P-norms, docs/math.md §5) against the toolkit's constants."""
     title = "The paper's l_f is a P-norm Lipschitz constant"
     if sampled_max is None:
         return inconclusive_check(id="lipschitz.paper", condition="lipschitz", form="paper",
@@ -78,7 +78,7 @@ def operating_set_containment(*, P: np.ndarray, frames: np.ndarray, rho: float,
                               lower: np.ndarray, upper: np.ndarray, centers: np.ndarray,
                               x0_point: np.ndarray, times: np.ndarray) -> Check:
     """The Lipschitz constants hold on the operating set only: the set must contain the errors
-    the proofs apply them to (spec sec. 5: Lemma 1 is a bound on ``x(s) - x_hat(s)`` inside the
+    the proofs apply them to (docs/math.md §5: Lemma 1 is a bound on ``x(s) - x_hat(s)`` inside the
     set).  Checks, for every time ``t`` of the grid, that the inertial image ``T(t)^T e`` of the
     P-ellipsoid ``{||e||_P <= rho}`` (``rho`` from :func:`reachable_radius`), centred at
     ``centers[t]``, lies in ``[lower, upper]``, and that the initial point does.
@@ -118,7 +118,7 @@ def operating_set_containment(*, P: np.ndarray, frames: np.ndarray, rho: float,
     return make_check(
         id="lipschitz.set", condition="lipschitz", form="toolkit",
         title="The operating set of the Lipschitz constants contains the reachable errors",
-        equation="Lemma 1 (l_f on a set), constraint (10), step (20); spec sec. 5",
+        equation="Lemma 1 (l_f on a set), constraint (10), step (20); docs/math.md §5",
         formula="max_t,i rho sqrt((T^T P^-1 T)_ii) / room_i(t) <= 1, rho = r + d (N - 1), "
                 "and x(t_0) in the set",
         value=value, threshold=1.0, sense="<=", evidence=Evidence.SAMPLED,

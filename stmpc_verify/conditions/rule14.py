@@ -1,4 +1,4 @@
-"""Self-trigger rule (14): the trigger threshold, spec sec. 5.2.
+"""Self-trigger rule (14): the trigger threshold, docs/math.md §5.2.
 
 The feasibility proof needs step (20): ``||e(t_{k+1})||_P e^{L T} <= r - d``. A trigger that
 samples whenever the Lemma-1 bound reaches ``theta`` delivers it iff ``theta e^{L T} <= r - d``
@@ -13,13 +13,13 @@ from .. import bounds
 from ..certificate import Check, Evidence, make_check
 from ._common import closed_form_method
 
-_EQ = "rule (14), step (20); spec sec. 5.2"
+_EQ = "rule (14), step (20); docs/math.md §5.2"
 
 
 def rule14_paper(*, r: float, d: float, eta: float, lam_max_P: float, L: float, T: float,
                  evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
     """Printed threshold ``(r - d) / (eta sqrt(lambda_max(P)) e^{l_f T})`` against step (20)
-    (spec sec. 5.2 [ERROR]: units of time compared with a P-norm).
+    (docs/math.md §5.2 [ERROR]: units of time compared with a P-norm).
 
     Step (20) holds only when ``eta sqrt(lambda_max(P)) >= 1`` (in whatever units).
     """
@@ -35,7 +35,7 @@ def rule14_paper(*, r: float, d: float, eta: float, lam_max_P: float, L: float, 
 
 def rule14_consistent(*, r: float, d: float, L: float, T: float,
                       evidence: Evidence = Evidence.ANALYTIC, L_label: str = "") -> Check:
-    """Consistent threshold ``theta = (r - d) e^{-L T}`` (spec sec. 5.2 [RECON]).
+    """Consistent threshold ``theta = (r - d) e^{-L T}`` (docs/math.md §5.2 [RECON]).
 
     ``theta e^{L T} = r - d`` holds by construction; the check is ``theta > 0`` (``r > d``).
     """

@@ -1,4 +1,4 @@
-"""Theorem 1 (cost decrease), spec sec. 5.6: the inequality checked near ``X_r``.
+"""Theorem 1 (cost decrease), docs/math.md §5.6: the inequality checked near ``X_r``.
 
 ``LHS = integral_{t_k}^{t_{k+1}} ||x_hat_e(s; t_k)||_Q^2 ds`` is evaluated by the orchestrator
 from optimal predictions started just outside ``X_r`` (the inequality must hold uniformly
@@ -17,12 +17,12 @@ from .. import bounds
 from ..certificate import Check, Evidence, inconclusive_check, make_check
 from ._common import capped
 
-_EQ = "Theorem 1, eq. (27)-(36); spec sec. 5.6"
+_EQ = "Theorem 1, eq. (27)-(36); docs/math.md §5.6"
 
 
 def theorem1_LQ(*, lam_max_QP: float, r: float, d: float, T: float, delta: float) -> float:
     """``L_Q = 2 sup ||x||_Q`` over the set holding ``x_hat_e`` and ``x_bar_e`` on
-    ``[t_{k+1}, t_k + T]`` (spec sec. 5.6, [RECON]): there ``||x_hat_e||_P <= d T / delta`` by
+    ``[t_{k+1}, t_k + T]`` (docs/math.md §5.6, [RECON]): there ``||x_hat_e||_P <= d T / delta`` by
     (10) and ``||x_bar_e - x_hat_e||_P <= r - d``, and ``||x||_Q <= sqrt(lmax(P^-1 Q)) ||x||_P``.
     """
     return 2.0 * math.sqrt(lam_max_QP) * (d * T / delta + (r - d))
@@ -80,7 +80,7 @@ def theorem1_consistent(*, taus: np.ndarray | None, lhs: np.ndarray | None, L_Q:
                         delta_min: float, T: float, samples: int | None = None,
                         seed: int | None = None, reason: str = "",
                         lognorm: bool = False) -> Check:
-    """Consistent form (spec sec. 5.6): ``LHS > L_Q sqrt(lmax(Q)/lmin(P)) ((r-d)/L)
+    """Consistent form (docs/math.md §5.6): ``LHS > L_Q sqrt(lmax(Q)/lmin(P)) ((r-d)/L)
     (1 - e^{-L (T - min(delta_min, T))}) + (r^2 - d^2)`` (square root required; ``Delta3 <=
     r^2 - d^2``).  With ``lognorm`` ``L`` is ``mu`` and the drift term is
     :func:`theorem1_drift` (docs/bound-forms.md §4)."""

@@ -1,5 +1,5 @@
 """Closed-loop controllers, all driven by :func:`stmpc_verify.simulate.simulate` on the same
-plant and disturbance realisation (spec sec. 8, "Comparators").
+plant and disturbance realisation (docs/math.md §8, "Comparators").
 
 ========================  =================================================================
 name                      controller

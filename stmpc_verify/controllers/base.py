@@ -9,7 +9,7 @@ the information pattern of a sampled / self-triggered loop.
 **Failed-solve policy** (:meth:`Controller.solve`, same for every controller):
 
 1. solve the hard OCP (eqs. 6-10) warm-started from the shifted previous solution;
-2. if it fails and ``solver.soft`` is true, solve the exact-L1 soft OCP (spec sec. 8) from
+2. if it fails and ``solver.soft`` is true, solve the exact-L1 soft OCP (docs/math.md §8) from
    the same guess; a successful soft solve is *used* and logged (``soft = True``, its
    ``slack`` > 0 means "H5 / constraint (10) violated at this instant");
    after a solve whose slack exceeded :data:`SLACK_TOL` the next solve tries the soft OCP
@@ -98,7 +98,7 @@ class RunContext:
         return j * self.h
 
     def nominal_step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """One plant step of the *nominal* model (``w = 0``) with the plant's RK4 (spec sec. 8:
+        """One plant step of the *nominal* model (``w = 0``) with the plant's RK4 (docs/math.md §8:
         the same integrator for the plant and for the prediction ``x_hat``)."""
         if self._nominal is None:
             self._nominal = one_vector(self.problem.plant_step)
@@ -155,7 +155,7 @@ class Controller:
     # -- dual mode --------------------------------------------------------------------------
     def check_switch(self, j: int, x: np.ndarray) -> bool:
         """Measure ``x`` at ``t_j`` (a sample) and switch permanently to the terminal law if
-        ``||x_e||_P <= r`` (dual mode, spec sec. 8). Returns ``True`` on switching."""
+        ``||x_e||_P <= r`` (dual mode, docs/math.md §8). Returns ``True`` on switching."""
         ctx, pb = self.ctx, self.ctx.problem
         self.mark_sample(j)
         xd = ctx.log.x_d[j]
@@ -188,7 +188,7 @@ class Controller:
         self.ctx.log.sample[j] = True
 
     def terminal_law(self, j: int, x: np.ndarray) -> np.ndarray:
-        """``tau_d(t_j) + kappa(x_e(t_j))`` saturated to ``U`` (spec sec. 8)."""
+        """``tau_d(t_j) + kappa(x_e(t_j))`` saturated to ``U`` (docs/math.md §8)."""
         ctx, pb = self.ctx, self.ctx.problem
         xd, ud = ctx.log.x_d[j], ctx.log.u_d[j]
         xe = pb.errors.error(x, xd)

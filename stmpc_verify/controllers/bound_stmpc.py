@@ -1,4 +1,4 @@
-"""``bound-stmpc``: the STMPC of [31] as spec sec. 8 emulates it.
+"""``bound-stmpc``: the STMPC of [31] as docs/math.md §8 emulates it.
 
 A worst-case-bound self-trigger with **no intermediate sampling**: after a solve at ``t_k`` the
 open-loop sequence is applied until ``t_{k+1} = t_k + min(delta_min, T)``, floored to the

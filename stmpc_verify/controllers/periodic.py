@@ -1,4 +1,4 @@
-"""``periodic``: the periodic MPC of [41] as spec sec. 8 emulates it.
+"""``periodic``: the periodic MPC of [41] as docs/math.md §8 emulates it.
 
 Every control period ``dt`` the state is measured, the OCP (the same eqs. 6-10 as ``stmpc``)
 is solved from it, and the first input of the solution is held for one period. No dual mode:

@@ -1,4 +1,4 @@
-"""``stmpc``: this paper's self-triggered MPC, Algorithm 1 (spec sec. 5.2, 8).
+"""``stmpc``: this paper's self-triggered MPC, Algorithm 1 (docs/math.md §5.2, 8).
 
 At a trigger ``t_k`` the state is measured; if ``||x_e||_P <= r`` the controller switches to
 the terminal law for good (dual mode), else it solves the OCP and applies the open-loop

@@ -1,11 +1,11 @@
-"""``tube``: the tube-based MPC of [36] as spec sec. 8 emulates it.
+"""``tube``: the tube-based MPC of [36] as docs/math.md §8 emulates it.
 
 Exactly:
 
 * a **nominal state** ``z`` starts at the measured ``x(0)`` and evolves by the nominal model
   (``w = 0``) with the plant's RK4 under the nominal input ``u_nom``;
 * every control period ``dt`` the OCP (the same eqs. 6-10 as ``stmpc``, no extra tube
-  tightening: [36]'s tightened sets are not recoverable, spec sec. 1) is solved **from z**, and
+  tightening: [36]'s tightened sets are not recoverable, docs/math.md §1) is solved **from z**, and
   ``u_nom`` is its first input;
 * the applied input is ``u = sat(u_nom - K T(x_d) (x - z))``, with ``K`` and the frame map of
   the design (the ancillary law is the terminal gain), the state measured every period, held

@@ -116,12 +116,17 @@ def candidate(problem: Problem, design: Design, sol: OCPSolution, x_next: np.nda
 
 
 def lemma1_bound(design: Design, e0: float, tau: np.ndarray) -> np.ndarray:
-    """The design's Lemma-1 bound (docs/math.md §5.1) after a sample with error ``e0``."""
+    """The design's Lemma-1 bound (docs/math.md §5.1; docs/bound-forms.md for ``lognorm``)
+    after a sample with error ``e0``: the bound form the design was certified with."""
     if design.bound == "gronwall":
         return bounds.lemma1_bound_gronwall(e0, tau, design.L, design.wbar)
+    if design.bound == "lognorm":
+        return bounds.lemma1_bound_lognorm(e0, tau, design.growth, design.wbar)
     if design.bound == "paper-linexp":
         return bounds.lemma1_bound_linexp(e0, tau, design.L, design.wbar)
-    return bounds.lemma1_bound_paper(e0, tau, design.L, design.eta, design.lam_max_P)
+    if design.bound == "paper-literal":
+        return bounds.lemma1_bound_paper(e0, tau, design.L, design.eta, design.lam_max_P)
+    raise ValueError(f"no Lemma-1 bound for bound form {design.bound!r}")
 
 
 def check_run(problem: Problem, design: Design, res: SimResult, trace: list[dict],
@@ -194,7 +199,7 @@ def _p1(pb: Problem, design: Design, res: SimResult, trace: list[dict], backend:
             if out.violated:
                 return  # one violation decides the run; the fresh solves are the cost
             e = design.norm_P(pb, pb.errors.error(log.x[q], xh[q - a["j"]]), log.x_d[q])
-            if e > (design.r - design.d) * math.exp(-design.L * (sol.t0 + design.T - q * h)):
+            if e > (design.r - design.d) * math.exp(-design.growth * (sol.t0 + design.T - q * h)):
                 continue
             fresh = ocp.solve(log.x[q], q * h, sol.shifted((q - a["j"]) // m))
             _p1_at(pb, design, ocp, sol, log.x[q], q * h, fresh.success, out, h)
@@ -202,7 +207,7 @@ def _p1(pb: Problem, design: Design, res: SimResult, trace: list[dict], backend:
             q = b["j"]
             e = design.norm_P(pb, pb.errors.error(log.x[q], xh[min(q - a["j"], len(xh) - 1)]),
                               log.x_d[q]) if q - a["j"] < len(xh) else math.inf
-            lim = (design.r - design.d) * math.exp(-design.L * (sol.t0 + design.T - q * h))
+            lim = (design.r - design.d) * math.exp(-design.growth * (sol.t0 + design.T - q * h))
             if e <= lim:
                 _p1_at(pb, design, ocp, sol, b["x"], q * h, bool(b["hard_success"]), out, h)
             else:  # Lemma 3's premise fails (P2/P2r say why); the hard solve must still work
@@ -306,7 +311,7 @@ def _p2(pb: Problem, design: Design, res: SimResult, trace: list[dict],
                    f"t={log.t[j]:.3f} s, e_i={r['e']:.3g})")
         if jk + r["next_steps"] * s <= n:
             b_end = float(np.atleast_1d(lemma1_bound(design, r["e"], (j_next - j) * h))[0])
-            lim = bounds.threshold_time_varying(design.r, design.d, design.L, design.T,
+            lim = bounds.threshold_time_varying(design.r, design.d, design.growth, design.T,
                                                 (j_next - jk) * h) \
                 if r["cfg"].time_varying else theta
             if not (r["next_kind"] == "trigger" and r["reason"] == "proximate"):
@@ -335,7 +340,7 @@ def _p4(pb: Problem, design: Design, res: SimResult, trace: list[dict],
     ``Psi(t_k+1) - Psi(t_k) <= -int_{t_k}^{t_k+1} ||x_hat_e||_Q^2 + Delta2 + Delta3`` between
     consecutive hard solves, ``Delta2 = L_Q sqrt(lmax(Q)/lmin(P)) ((r-d)/L)(1 - e^{-L(T-delta)})``,
     ``Delta3 = r^2 - d^2``; and the loop enters ``X_r`` before the end of the run."""
-    from ..conditions.theorem1 import theorem1_LQ
+    from ..conditions.theorem1 import theorem1_drift, theorem1_LQ
 
     h = res.log.t[1] - res.log.t[0]
     Q = np.diag(pb.scenario.weights.Q) if np.ndim(pb.scenario.weights.Q) == 1 \
@@ -344,7 +349,7 @@ def _p4(pb: Problem, design: Design, res: SimResult, trace: list[dict],
     lmaxQ = float(np.linalg.eigvalsh(Q).max())
     lminP = float(np.linalg.eigvalsh(P).min())
     lam_QP = float(np.max(np.real(np.linalg.eigvals(np.linalg.solve(P, Q)))))
-    r_, d_, L, T = design.r, design.d, design.L, design.T
+    r_, d_, L, T = design.r, design.d, design.growth, design.T
     solves = [s for s in _solves(trace) if s["sol"] is not None and not s["soft"]]
     for a, b in zip(solves, solves[1:], strict=False):
         sa, sb = a["sol"], b["sol"]
@@ -359,7 +364,8 @@ def _p4(pb: Problem, design: Design, res: SimResult, trace: list[dict],
             xe = pb.errors.error(sa.x[j], xd)
             E += sa.dt * float(xe @ Q @ xe)
         LQ = theorem1_LQ(lam_max_QP=lam_QP, r=r_, d=d_, T=T, delta=delta)
-        d2 = LQ * math.sqrt(lmaxQ / lminP) * (r_ - d_) / L * (1 - math.exp(-L * (T - delta)))
+        d2 = LQ * math.sqrt(lmaxQ / lminP) * theorem1_drift(
+            r_, d_, L, T, delta, lognorm=design.bound in bounds.LOGNORM_FORMS)
         d3 = r_ ** 2 - d_ ** 2
         out.update(sb.cost - sa.cost + E - d2 - d3, b["j"] * h,
                    f"Psi drop {sb.cost - sa.cost:.6g} vs bound {-E + d2 + d3:.6g}")

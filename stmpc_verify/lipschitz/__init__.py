@@ -1,6 +1,6 @@
-"""Lipschitz constants of the dynamics over the operating set (spec sec. 5, 6).
+"""Lipschitz constants of the dynamics over the operating set (docs/math.md §5, 6).
 
-Three constants of ``x -> f(x, u, 0)`` (spec sec. 5, "two Lipschitz constants must be kept
+Three constants of ``x -> f(x, u, 0)`` (docs/math.md §5, "two Lipschitz constants must be kept
 apart"):
 
 * ``l2``  = sup ``||J||_2``                 (2-norm Lipschitz constant ``l_2``),
@@ -172,7 +172,7 @@ def lipschitz_constants(problem: Problem, P: np.ndarray, frame: str = "inertial"
                         samples: int | None = None, subdivisions: int | None = None,
                         max_boxes: int | None = None,
                         rtol: float = SOUND_RTOL) -> LipschitzReport:
-    """``l2``, ``LP`` and ``mu`` over the operating set and along the reference (spec sec. 6).
+    """``l2``, ``LP`` and ``mu`` over the operating set and along the reference (docs/math.md §6).
 
     Parameters
     ----------
@@ -182,7 +182,7 @@ def lipschitz_constants(problem: Problem, P: np.ndarray, frame: str = "inertial"
     P : (nx, nx) array
         Weight of the ``P``-norm (in ``frame`` coordinates).
     frame : {"inertial", "reference"}
-        Error coordinates (spec sec. 3).
+        Error coordinates (docs/math.md §3).
     methods : tuple of str
         Any of ``"sampled"``, ``"evt"``, ``"sound"``.  ``sampled`` is always computed (the
         other two use its samples).
@@ -363,7 +363,7 @@ def trigger_lipschitz(problem: Problem, P: np.ndarray, frame: str, *,
                       seed: int | None = None) -> TriggerConstant:
     """The ``P``-norm Lipschitz constant ``L_P`` the trigger should use, and its label.
 
-    The sound upper bound over the operating set (spec sec. 5.1: ``L = L_P``) when it can be
+    The sound upper bound over the operating set (docs/math.md §5.1: ``L = L_P``) when it can be
     had; otherwise the extreme-value estimate when its fit is good, else the sampled maximum
     -- the label then says that it is **not** a bound.  Computed by
     :func:`lipschitz_constants` (cached per process on the scenario hash, ``P``, frame and

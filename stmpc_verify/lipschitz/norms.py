@@ -1,4 +1,4 @@
-"""Matrix norms behind the three constants (spec sec. 5): ``l_2``, ``L_P`` and ``mu_P``.
+"""Matrix norms behind the three constants (docs/math.md §5): ``l_2``, ``L_P`` and ``mu_P``.
 
 With ``W = P^{1/2}`` (so ``||x||_P = ||W x||_2``):
 

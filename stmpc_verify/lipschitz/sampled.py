@@ -1,4 +1,4 @@
-"""Sampled constants and the Wood-Zhang extreme-value estimate (spec sec. 6).
+"""Sampled constants and the Wood-Zhang extreme-value estimate (docs/math.md §6).
 
 Samples are *local slopes*: at a random point ``(t, z, u)`` of the operating set the matrix
 ``A`` (see :mod:`.sets`) is evaluated and its ``l2`` / ``LP`` / ``mu`` value taken.  Each is the
@@ -6,8 +6,8 @@ supremum over directions of the difference quotients ``|f(x + h d) - f(x)| / |h 
 ``h -> 0``, so every sample, and their maximum, is a **lower** estimate of the constant.
 
 Extreme-value estimate (G.R. Wood, B.P. Zhang, "Estimation of the Lipschitz constant of a
-function", J. Global Optim. 8:91-103, 1996 -- the citation is the spec's candidate for the
-paper's [39], from memory): the samples are split into blocks, the block maxima are fitted
+function", J. Global Optim. 8:91-103, 1996 -- our candidate for the paper's [39], unconfirmed;
+docs/math.md §1): the samples are split into blocks, the block maxima are fitted
 with a reverse Weibull distribution (:data:`scipy.stats.weibull_max`, maximum likelihood), and
 its location (the upper end of its support) is the estimate.  The fit is judged by a
 Kolmogorov-Smirnov test of the maxima against the fitted law (p-value optimistic because the

@@ -1,6 +1,6 @@
 """The operating set and the Jacobian-type matrix whose norms are the Lipschitz constants.
 
-Spec sec. 5 (two constants ``l_2`` and ``L_P``) and sec. 6 (computed "over the declared
+docs/math.md §5 (two constants ``l_2`` and ``L_P``) and §6 (computed "over the declared
 operating set and along each reference").
 
 Parameter space
@@ -82,7 +82,7 @@ class OperatingSet:
 
 
 def operating_set(problem: Problem) -> OperatingSet:
-    """The operating set declared by ``problem.scenario.lipschitz`` (spec sec. 6).
+    """The operating set declared by ``problem.scenario.lipschitz`` (docs/math.md §6).
 
     Raises
     ------

@@ -1,4 +1,4 @@
-"""Sound upper bounds of ``l2``, ``LP``, ``mu`` by interval branch and bound (spec sec. 6).
+"""Sound upper bounds of ``l2``, ``LP``, ``mu`` by interval branch and bound (docs/math.md §6).
 
 The parameter box ``[t] x [z] x [u]`` of the operating set (see :mod:`.sets`) is cut into
 time slices on which the reference moves less than one error cell (``subdivisions`` equal

@@ -11,7 +11,7 @@ Contract honoured by every :class:`Model` (checked by :meth:`Model.validate`):
   NLPs and interval bounds can be taken through its expression graph.
 * The disturbance enters affinely through a constant channel ``G`` (``nx x nw``):
   ``f(x, u, w) = f(x, u, 0) + G w``.  The declared bound ``eta`` of a scenario bounds
-  ``||G w||_2`` (spec sec. 2: ``n = col(0, M^-1 n_r)``).
+  ``||G w||_2`` (docs/math.md §2: ``n = col(0, M^-1 n_r)``).
 * ``u_lb``/``u_ub`` are the componentwise input bounds (the set ``U``).
 * ``reference(p, t)`` (optional) maps a planar path ``p(t)`` (a 2x1 CasADi ``SX``
   expression in the scalar ``SX`` symbol ``t``) to the reference state ``x_d(t)`` and
@@ -25,7 +25,7 @@ Contract honoured by every :class:`Model` (checked by :meth:`Model.validate`):
   tracking metric; use ``"-"`` for a dimensionless state.
 * ``angle_states`` lists state indices whose error is wrapped to ``(-pi, pi]``.
 * ``frame_map(x_d)`` (optional) returns an orthogonal ``nx x nx`` matrix ``T`` (CasADi
-  expression) so that ``T (x - x_d)`` is the reference-frame error (spec sec. 3).
+  expression) so that ``T (x - x_d)`` is the reference-frame error (docs/math.md §3).
 * ``heading_index`` (optional) is the state index of the reference heading, whose reference
   value is unwrapped along the path.
 """
@@ -110,7 +110,7 @@ class Model:
 
     def disturbance_basis(self) -> np.ndarray:
         """Orthonormal basis ``U`` of ``range(G)``: every ``n = G w`` equals ``U z`` with
-        ``||z|| = ||n||`` (used for the sharpened ``w_bar``, spec sec. 5.1)."""
+        ``||z|| = ||n||`` (used for the sharpened ``w_bar``, docs/math.md §5.1)."""
         u, s, _ = np.linalg.svd(self.G, full_matrices=False)
         rank = int(np.sum(s > 1e-12 * max(1.0, s.max(initial=0.0))))
         return u[:, :rank]

@@ -1,8 +1,8 @@
-"""The Falcon AUV, 3-DOF horizontal-plane model (spec sec. 2, paper eq. (1)-(3)).
+"""The Falcon AUV, 3-DOF horizontal-plane model (docs/math.md §2, paper eq. (1)-(3)).
 
 State ``x = [x, y, psi, u, v, r]``, input ``tau = [F_u, F_v, F_r]``, disturbance
 ``n_r`` (forces and moment), entering as ``n = col(0_3, M^-1 n_r)``.
-Parameters: Saab SeaEye Falcon (Shen, Shi, Buckham, IEEE TIE 2018; spec sec. 2 table).
+Parameters: Saab SeaEye Falcon (Shen, Shi, Buckham, IEEE TIE 2018; docs/math.md §2 table).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import ScenarioError
 from .base import Model, path_derivatives
 
-#: Falcon parameters (spec sec. 2). Damping coefficients are positive magnitudes.
+#: Falcon parameters (docs/math.md §2). Damping coefficients are positive magnitudes.
 FALCON_PARAMS: dict[str, float] = {
     "m": 116.0,
     "Iz": 13.1,
@@ -37,7 +37,7 @@ def _masses(p: dict[str, float]) -> tuple[float, float, float]:
 def falcon(**overrides: float) -> Model:
     """Build the Falcon AUV model; any parameter of :data:`FALCON_PARAMS` may be overridden.
 
-    Dynamics (spec sec. 2)::
+    Dynamics (docs/math.md §2)::
 
         eta_dot = S(psi) nu
         M nu_dot + C(nu) nu + D(nu) nu = tau + n_r
@@ -76,7 +76,7 @@ def falcon(**overrides: float) -> Model:
     G[3, 0], G[4, 1], G[5, 2] = 1 / Mu, 1 / Mv, 1 / Mr
 
     def reference(pd: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """Reference state and feed-forward from a planar path (spec sec. 3)."""
+        """Reference state and feed-forward from a planar path (docs/math.md §3)."""
         d0, d1, d2, d3 = path_derivatives(pd, t, 3)
         xd1, yd1 = d1[0], d1[1]
         xd2, yd2 = d2[0], d2[1]

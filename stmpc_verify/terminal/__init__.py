@@ -1,4 +1,4 @@
-"""Terminal ingredients: ``P``, ``kappa = -K e`` and the region ``X_r`` (spec sec. 5.4, 6).
+"""Terminal ingredients: ``P``, ``kappa = -K e`` and the region ``X_r`` (docs/math.md §5.4, 6).
 
 Design methods (``terminal.design``):
 
@@ -234,7 +234,7 @@ MAX_BOX_COORDINATES = 6
 def box_vertices(system: TerminalSystem, halfwidth: np.ndarray
                  ) -> tuple[list[np.ndarray], dict[str, Any]]:
     """Vertices of the error box ``|e_i| <= h_i`` over the coordinates the linearisation
-    depends on (spec sec. 6, "over vertices of a box of error states").
+    depends on (docs/math.md §6, "over vertices of a box of error states").
 
     A coordinate is kept when moving it to its bound changes ``A`` or ``B`` at some of a few
     reference times (for the AUV: heading and the three velocities, not the position); the
@@ -277,7 +277,7 @@ def box_vertices(system: TerminalSystem, halfwidth: np.ndarray
 
 def robust_radius(problem: Problem, P: np.ndarray, K: np.ndarray, frame: str,
                   r_search: float) -> tuple[float, dict[str, Any]]:
-    """Design radius from a worst-case-search radius (spec sec. 5.4, Assumption 2(2)).
+    """Design radius from a worst-case-search radius (docs/math.md §5.4, Assumption 2(2)).
 
     ``r = RADIUS_SAFETY * r_search``; Assumption 2(2) is re-checked at ``r`` (sampled level
     and worst-case search with ``RECHECK_STARTS_FACTOR`` times the starts) under each of

@@ -1,4 +1,4 @@
-"""Linearisation of the error dynamics along the reference (spec sec. 3, 5.4).
+"""Linearisation of the error dynamics along the reference (docs/math.md §3, 5.4).
 
 For ``frame = "reference"`` the Jacobians include the frame-rotation term:
 ``A = T A_x T^T + Tdot T^T``, ``B = T B_x`` (``A_x``, ``B_x`` the inertial Jacobians at

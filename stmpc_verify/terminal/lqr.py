@@ -1,4 +1,4 @@
-"""LQR terminal ingredients (spec sec. 5.4, 6; issue 3 item 1): python-control's ``lqr``.
+"""LQR terminal ingredients (docs/math.md §5.4, 6; issue 3 item 1): python-control's ``lqr``.
 
 * :func:`lqr_gain`: ``K, P`` of one linearisation (``kappa = -K e``, ``P`` the Riccati
   solution, so ``(A - B K)^T P + P (A - B K) + Q + K^T R K = 0``).

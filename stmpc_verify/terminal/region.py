@@ -1,4 +1,4 @@
-"""Terminal region ``X_r`` and its evidence (spec sec. 5.4 Assumption 2, H4; sec. 6).
+"""Terminal region ``X_r`` and its evidence (docs/math.md §5.4 Assumption 2, H4; §6).
 
 ``X_r = {e : e^T P e <= r^2}`` with the local law ``kappa(e) = -K e``. Two conditions:
 
@@ -356,7 +356,7 @@ def assumption2_evidence(problem: Problem | TerminalSystem, P: np.ndarray, K: np
 
 @dataclass
 class RegionResult:
-    """Largest terminal radius per evidence level (spec sec. 5.4)."""
+    """Largest terminal radius per evidence level (docs/math.md §5.4)."""
 
     r_input: float
     r: dict[str, float | None]

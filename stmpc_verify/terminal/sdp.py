@@ -1,11 +1,11 @@
-"""Common-Lyapunov SDP for the terminal ingredients (spec sec. 5.4, 6; issue 3 item 1).
+"""Common-Lyapunov SDP for the terminal ingredients (docs/math.md §5.4, 6; issue 3 item 1).
 
 Find ``P > 0`` and ``K`` with, at every linearisation ``(A_i, B_i, Q_i)`` (reference samples and,
 optionally, box vertices of the error),
 
     (A_i - B_i K)^T P + P (A_i - B_i K) + Q_i + K^T R K + 2 lam P  <=  -eps I     (*)
 
-i.e. the linearised Assumption-2 decrease ``V_dot + E <= -2 lam V`` (spec sec. 5.4).
+i.e. the linearised Assumption-2 decrease ``V_dot + E <= -2 lam V`` (docs/math.md §5.4).
 With ``X = P^{-1}`` and ``Y = K X`` (congruence by ``X``, Schur complement on the quadratic
 terms) (*) is the LMI
 

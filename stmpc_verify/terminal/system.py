@@ -1,4 +1,4 @@
-"""The error system the terminal engines work on (spec sec. 3, 5.4).
+"""The error system the terminal engines work on (docs/math.md §3, 5.4).
 
 Every engine of :mod:`stmpc_verify.terminal` (linearisation, LQR, SDP, region evidence) acts on
 a :class:`TerminalSystem`: the nominal error dynamics ``de/dt = F(e, u_e, t)`` *in the design
@@ -7,7 +7,7 @@ frame*, the frame-expressed state weight ``Q_e(t)``, the input weight ``R``, the
 :func:`terminal_system`, or directly from CasADi functions (the analytic-oracle tests build the
 Chen-Allgoewer example this way).
 
-Frames (spec sec. 3):
+Frames (docs/math.md §3):
 
 * ``"inertial"``: ``e = x_e`` and ``F = f_e(x_e, u_e, 0; x_d(t), u_d(t))``, ``Q_e = Q``.
 * ``"reference"``: ``e = T(x_d(t)) x_e`` with ``T`` orthogonal, so
@@ -110,7 +110,7 @@ class TerminalSystem:
 
     @cached_property
     def closed_loop_terms(self) -> ca.Function:
-        """``(e, t, P, K) -> V_dot + E`` for ``kappa = -K e``, ``V = e^T P e`` (spec sec. 5.4,
+        """``(e, t, P, K) -> V_dot + E`` for ``kappa = -K e``, ``V = e^T P e`` (docs/math.md §5.4,
         Assumption 2(2)): ``2 e^T P F(e, -K e, t) + e^T Q_e(t) e + (K e)^T R (K e)``."""
         s = self._sym
         e, t = s["e"], s["t"]

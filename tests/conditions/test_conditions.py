@@ -1,5 +1,5 @@
 """Every condition function against oracles computed by hand from the spec's formulas
-(spec sec. 5), and the mutations a reader might make (a dropped sqrt, minus sign or cap)."""
+(docs/math.md §5), and the mutations a reader might make (a dropped sqrt, minus sign or cap)."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ from stmpc_verify.conditions import (
     theorem1_paper,
 )
 
-# The paper's Section-5 numbers (spec sec. 4): lmin(Q) = 10, lmax(P) = 10, lmin(P) = 0.1,
+# The paper's Section-5 numbers (docs/math.md §4): lmin(Q) = 10, lmax(P) = 10, lmin(P) = 0.1,
 # lmax(Q) = 1e4, T = 0.7, l_f = 1.86, d = 0.16, and r = 0.2 (alpha = 0.8).
 LQ_MIN, LP_MAX, LP_MIN, LQ_MAX = 10.0, 10.0, 0.1, 1e4
 T, LF, R_, D_ = 0.7, 1.86, 0.2, 0.16
@@ -86,7 +86,7 @@ def test_a3_uses_the_cap_at_T():
 # -- Lemma 2 ----------------------------------------------------------------------------------
 def test_lemma2_readings_against_hand_formulas():
     eta = 0.003
-    wbar = math.sqrt(0.1) * eta     # refined w_bar for the paper's P (spec sec. 5.1)
+    wbar = math.sqrt(0.1) * eta     # refined w_bar for the paper's P (docs/math.md §5.1)
     theta = (R_ - D_) * math.exp(-LF * T)
     g = lemma2_gronwall(r=R_, d=D_, L=LF, wbar=wbar, T=T)
     assert g.value == pytest.approx(math.log(1 + LF * theta / wbar) / LF, rel=1e-12)
@@ -410,7 +410,7 @@ def test_operating_set_containment_flips_at_the_ellipsoid_extent() -> None:
     assert outside.verdict == "fails" and outside.data["initial_point_inside"] is False
 
 
-# -- the sensor grid (spec sec. 8: instants floored, termination may set t_{k+1} = t_k^1) ---------
+# -- the sensor grid (docs/math.md §8: instants floored, termination may set t_{k+1} = t_k^1)
 def test_grid_floor_by_hand() -> None:
     from stmpc_verify.conditions import grid_floor
 

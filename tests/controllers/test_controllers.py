@@ -1,4 +1,4 @@
-"""Closed-loop behaviour of the four controllers (spec sec. 5.2, 7, 8), short runs.
+"""Closed-loop behaviour of the four controllers (docs/math.md §5.2, 7, 8), short runs.
 
 The design is built here, independently of the offline pipeline: the paper's P with an LQR
 gain (python-control) of the linearised error system at x_d(0) in the reference frame, and the

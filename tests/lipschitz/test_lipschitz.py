@@ -1,4 +1,4 @@
-"""Lipschitz constants l2, L_P, mu_P (stmpc_verify.lipschitz; spec sec. 5, 6)."""
+"""Lipschitz constants l2, L_P, mu_P (stmpc_verify.lipschitz; docs/math.md §5, 6)."""
 
 from __future__ import annotations
 
@@ -176,7 +176,7 @@ def test_case1_sound_not_below_sampled(case1, frame):
             assert snd >= smp, f"sound {q} on {scope} below a sampled value: a bug"
             lower = rep.get(q, "sound", scope).diagnostics["lower_used"]
             assert snd >= lower
-    # spec sec. 5: L_P <= l2 sqrt(lmax(P)/lmin(P)) = 10 l2 for the paper's P (sampled points)
+    # docs/math.md §5: L_P <= l2 sqrt(lmax(P)/lmin(P)) = 10 l2 for the paper's P (sampled points)
     assert rep.value("LP", "sampled") <= 10 * rep.value("l2", "sound") + 1e-9
     # the frame map is orthogonal, so l2 of T J T^T equals l2 of J up to dT/dt T^T
     assert rep.frame == frame

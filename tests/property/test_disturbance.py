@@ -1,4 +1,4 @@
-"""Disturbance profiles never exceed the declared eta (spec sec. 8)."""
+"""Disturbance profiles never exceed the declared eta (docs/math.md §8)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Terminal region: closed-form admissible ellipsoid, the published Chen & Allgoewer region,
 verdict flips when a certified radius is scaled up, and the structural failure of a diagonal
-terminal weight (spec sec. 6)."""
+terminal weight (docs/math.md §6)."""
 
 from __future__ import annotations
 
@@ -134,7 +134,7 @@ def case1():
 
 @pytest.mark.parametrize("r", [1e-3, 0.2])
 def test_paper_diagonal_P_fails_assumption2_for_pure_position_errors(case1, r: float) -> None:
-    # spec sec. 6: with a zero position-velocity block, V_dot = 0 for a pure position error,
+    # docs/math.md §6: with a zero position-velocity block, V_dot = 0 for a pure position error,
     # so V_dot + E = E > 0 for any kappa and any radius.
     sys = terminal_system(case1, "reference")
     P = case1.P_given
