@@ -14,6 +14,10 @@ estimate, :mod:`.sampled`) and ``sound`` (an upper bound by interval branch and 
 
 Public API: :func:`lipschitz_constants`, :func:`trigger_lipschitz` and
 :func:`trigger_lognorm` (the ``mu`` of the ``lognorm`` bound form, docs/bound-forms.md §1).
+
+Size: over 400 lines because the report records (:class:`Estimate`, :class:`LipschitzReport`)
+and the two selection rules of the trigger's constants share one cache and one key; the
+computations themselves are in the submodules.
 """
 
 from __future__ import annotations

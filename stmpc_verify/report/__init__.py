@@ -23,6 +23,7 @@ import markupsafe
 
 from ..certificate import Certificate, Check, required_checks
 from ..io import atomic_write_bytes, atomic_write_text
+from .doclinks import doc_links
 from .figures import all_figures
 from .hints import (
     by_construction,
@@ -221,6 +222,9 @@ def render_report(cert: Certificate, out_dir: str | Path) -> Path:
     names = None
     figs = all_figures(cert, names)
     ctx = _context(cert)
+    for row in ctx["rows"]:   # each check links the section that derives it (doclinks)
+        for c in row["paper"] + row["consistent"]:
+            c["links"] = doc_links(c["equation"], out)
     md_figs = []
     html_figs = []
     for stem, (caption, png) in figs.items():

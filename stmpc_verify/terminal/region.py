@@ -29,6 +29,10 @@
 
 For each level the largest admissible ``r`` (not above the H4 radius) is found by bisection;
 the max of ``g`` over nested ellipsoids is non-decreasing in ``r``.
+
+Size: over 400 lines because the three evidence levels of Assumption 2 (sampled, worst-case
+search, sound) and the radius search over them share the sample sets, seeds and the H4 radius;
+split, each would have to re-derive them.
 """
 
 from __future__ import annotations
