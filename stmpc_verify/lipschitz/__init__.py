@@ -402,22 +402,30 @@ def trigger_constant_from_report(rep: LipschitzReport, frame: str) -> TriggerCon
     -------
     TriggerConstant
     """
-    snd = rep.get("LP", "sound", "set")
+    return _constant_from_report(rep, "LP", frame, "")
+
+
+def _constant_from_report(rep: LipschitzReport, q: str, frame: str,
+                          name: str) -> TriggerConstant:
+    """The selection rule shared by ``L_P`` and ``mu``: the sound bound over the set, else a
+    well-fitted extreme-value estimate, else the sampled maximum (the last two labelled as
+    **not** bounds); ``name`` ("" or "mu") goes into the label."""
+    pre, of = (f" {name}", f" of {name}") if name else ("", "")
+    snd = rep.get(q, "sound", "set")
+    smp = rep.get(q, "sampled", "set")
     if snd.value is not None:
-        d = snd.diagnostics
-        smp = rep.value("LP", "sampled", "set")
         return TriggerConstant(
             float(snd.value), ConstantEvidence.SOUND,
-            f"sound (interval branch and bound over the {rep.operating_set['kind']}, "
-            f"{d['boxes_evaluated']} boxes, frame {frame}; sampled lower value {smp:.4g})")
-    evt = rep.get("LP", "evt", "set")
-    smp = rep.get("LP", "sampled", "set")
+            f"sound{pre} (interval branch and bound over the {rep.operating_set['kind']}, "
+            f"{snd.diagnostics.get('boxes_evaluated')} boxes, frame {frame}; sampled lower "
+            f"value {smp.value:.4g})")
+    evt = rep.get(q, "evt", "set")
     if evt.value is not None and evt.diagnostics.get("fit_ok"):
         return TriggerConstant(float(evt.value), ConstantEvidence.EXTREME_VALUE,
-                               f"evt estimate, NOT a bound (sound unavailable: "
+                               f"evt estimate{of}, NOT a bound (sound unavailable: "
                                f"{snd.note}; frame {frame})")
     return TriggerConstant(float(smp.value), ConstantEvidence.SAMPLED,  # type: ignore[arg-type]
-                           f"sampled maximum, NOT a bound (sound unavailable: "
+                           f"sampled maximum{of}, NOT a bound (sound unavailable: "
                            f"{snd.note}; frame {frame})")
 
 
@@ -445,19 +453,4 @@ def trigger_lognorm(problem: Problem, P: np.ndarray, frame: str, *,
 
 def lognorm_from_report(rep: LipschitzReport, frame: str) -> TriggerConstant:
     """``mu`` for the ``lognorm`` form from a computed report (see :func:`trigger_lognorm`)."""
-    snd = rep.get("mu", "sound", "set")
-    smp = rep.get("mu", "sampled", "set")
-    if snd.value is not None:
-        return TriggerConstant(
-            float(snd.value), ConstantEvidence.SOUND,
-            f"sound mu (interval branch and bound over the {rep.operating_set['kind']}, "
-            f"{snd.diagnostics.get('boxes_evaluated')} boxes, frame {frame}; sampled lower "
-            f"value {smp.value:.4g})")
-    evt = rep.get("mu", "evt", "set")
-    if evt.value is not None and evt.diagnostics.get("fit_ok"):
-        return TriggerConstant(float(evt.value), ConstantEvidence.EXTREME_VALUE,
-                               f"evt estimate of mu, NOT a bound (sound unavailable: "
-                               f"{snd.note}; frame {frame})")
-    return TriggerConstant(float(smp.value), ConstantEvidence.SAMPLED,  # type: ignore[arg-type]
-                           f"sampled maximum of mu, NOT a bound (sound unavailable: "
-                           f"{snd.note}; frame {frame})")
+    return _constant_from_report(rep, "mu", frame, "mu")
