@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ..bisect import geometric_bisect
 from ..certificate import Check, Evidence, required_checks
 from ..conditions import ClosedFormInputs, closed_form_checks, delta_min_readings
 from ..design import Design
@@ -75,15 +76,7 @@ def eta_max_closed_form(inp: ClosedFormInputs, ids: list[str] | None = None,
         lo, hi = hi, hi * 4
         if hi > 1e6:
             return math.inf
-    for _ in range(iters):
-        mid = math.sqrt(lo * hi)
-        if ok(mid):
-            lo = mid
-        else:
-            hi = mid
-        if hi / lo < 1 + 1e-9:
-            break
-    return lo
+    return geometric_bisect(ok, lo, hi, iters, rtol=1e-9)[0]
 
 
 MAP_CHECKS = ("A3.sharp", "H1.consistent", "H2.consistent", "H3.consistent", "H4.toolkit",

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..bisect import geometric_bisect
 from ..design import Design
 from ..errors import ScenarioError
 from ..io import atomic_write_json
@@ -317,10 +318,6 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
         lo, hi = hi, 2 * hi
     else:
         return {"eta_falsified": None, "steps": steps}
-    for _ in range(iterations):
-        mid = math.sqrt(lo * hi)
-        if probe(mid):
-            hi = mid
-        else:
-            lo = mid
+    # no counterexample at lo, one at hi: bisect on "no counterexample"
+    _, hi = geometric_bisect(lambda e: not probe(e), lo, hi, iterations)
     return {"eta_falsified": hi, "steps": steps}
