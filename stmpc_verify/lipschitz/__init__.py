@@ -49,6 +49,11 @@ SCOPES = ("set", "reference")
 #: Default evaluation budgets of the sound branch and bound (leaf enclosures).
 MAX_BOXES_SET = 3000
 MAX_BOXES_REFERENCE = 600
+#: Default evaluator of the sound bound (docs/sound-bounds.md §4-§5); ``"mpmath"`` is the
+#: reference evaluator (natural enclosures, one box at a time).
+SOUND_EVALUATOR = "centred"
+#: Default set budget of the centred evaluator (its boxes are cheaper: docs/sound-bounds.md §6).
+MAX_BOXES_SET_CENTRED = 6000
 #: Requested tightness of the sound bound relative to the best lower value.
 SOUND_RTOL = 0.02
 #: Points of the deterministic time grid of the profile along the reference.
@@ -227,7 +232,7 @@ def lipschitz_constants(problem: Problem, P: np.ndarray, frame: str = "inertial"
     if subdiv < 1:
         raise ScenarioError("lipschitz.subdivisions", "must be >= 1")
     key = (sc.sha256(), frame, np.ascontiguousarray(wt.P).tobytes(), tuple(methods), seed, n,
-           subdiv, max_boxes, float(rtol))
+           subdiv, max_boxes, float(rtol), SOUND_EVALUATOR)
     hit = _REPORT_CACHE.get(key)
     if hit is None:
         hit = _compute(problem, wt, frame, methods, seed, n, subdiv, max_boxes, rtol)
@@ -291,7 +296,8 @@ def _compute(problem: Problem, wt, frame: str, methods: tuple[str, ...], seed: i
         except ValueError as exc:
             contract_error = str(exc)
         for scope, along in (("set", False), ("reference", True)):
-            default = lp.sound_boxes or MAX_BOXES_SET
+            default = lp.sound_boxes or (MAX_BOXES_SET_CENTRED if SOUND_EVALUATOR == "centred"
+                                         else MAX_BOXES_SET)
             budget = (max_boxes if max_boxes is not None else
                       (default if not along else MAX_BOXES_REFERENCE))
             est = _sound_estimates(problem, mf, oset, wt, along, scope, sample_sets[scope],
@@ -317,7 +323,10 @@ def _compute(problem: Problem, wt, frame: str, methods: tuple[str, ...], seed: i
 def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, smp,  # noqa: ANN001
                      subdiv: int, budget: int, rtol: float,
                      contract_error: str | None) -> list[Estimate]:
-    label = ("sound upper bound (interval branch and bound with mpmath.iv, mid-radius / "
+    label = ("sound upper bound (interval branch and bound, vectorised numpy intervals with "
+             "outward rounding, centred forms with vertex enumeration; docs/sound-bounds.md)"
+             if SOUND_EVALUATOR == "centred" else
+             "sound upper bound (interval branch and bound with mpmath.iv, mid-radius / "
              "magnitude norm bounds)")
     t = time.perf_counter()
     reason = contract_error
@@ -330,7 +339,7 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
             res = sound_bounds(problem, mf, oset, wt, along=along,
                                lower={q: float(smp.values[q].max()) for q in QUANTITIES},
                                subdivisions=subdiv, max_boxes=budget, rtol=rtol,
-                               focus=focus)
+                               focus=focus, evaluator=SOUND_EVALUATOR)
         except UnsupportedOperationError as exc:
             reason = f"no sound interval rule: {exc}"
     secs = time.perf_counter() - t

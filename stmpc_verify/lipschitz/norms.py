@@ -56,6 +56,11 @@ class Weighting:
         ``sqrt((1 + rho) / (1 - rho))``."""
         return float(np.sqrt((1 + self.rho) / (1 - self.rho)))
 
+    @property
+    def cond(self) -> float:
+        """An upper bound of ``||W||_2 ||W^-1||_2`` (the computed norms times ``1 + 1e-9``)."""
+        return float(np.linalg.norm(self.W, 2) * np.linalg.norm(self.Winv, 2) * (1 + 1e-9))
+
 
 def weighting(P: np.ndarray, nx: int) -> Weighting:
     """Symmetric square root of ``P`` (checked: symmetric positive definite, shape ``nx``).

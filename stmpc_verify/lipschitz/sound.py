@@ -33,11 +33,24 @@ import numpy as np
 
 from ..interval import IntervalDomainError, interval_eval
 from ..problem import Problem
+from .centred import VERTEX_DIMS, CentredMatrix, VectorReference, centred_bounds
 from .norms import QUANTITIES, Weighting, interval_bounds, point_values
 from .sets import MatrixFunction, OperatingSet, ReferenceEnclosure
 
-#: Leaves split per quantity per refinement round.
+#: Leaves split per quantity per refinement round (mpmath evaluator; the vectorised one
+#: splits up to :data:`SPLIT_BATCH_VECTOR`).
 SPLIT_BATCH = 8
+SPLIT_BATCH_VECTOR = 64
+#: Evaluators: ``"centred"`` (numpy, vectorised, centred forms of docs/sound-bounds.md §2-§3
+#: intersected with the natural ones) and ``"mpmath"`` (the reference: natural enclosures by
+#: :mod:`mpmath.iv`, one box at a time).
+EVALUATORS = ("centred", "mpmath")
+#: The centred evaluator probes every axis before splitting a box wider than this fraction
+#: of the set on some axis (large boxes, where the natural bound often wins); smaller boxes
+#: are split along the axis with the largest split score (docs/sound-bounds.md §5).
+CENTRED_PROBE = 0.6
+#: Initial time slices of the centred evaluator (at least ``subdivisions``).
+INITIAL_SLICES_CENTRED = 16
 
 @dataclass
 class SoundResult:
@@ -69,8 +82,11 @@ class _Space:
     """Axes of the parameter box and the leaf evaluator."""
 
     def __init__(self, problem: Problem, mf: MatrixFunction, oset: OperatingSet,
-                 wt: Weighting, along: bool) -> None:
+                 wt: Weighting, along: bool, evaluator: str = "mpmath",
+                 vertex_dims: int = VERTEX_DIMS) -> None:
         self.p, self.mf, self.oset, self.wt, self.along = problem, mf, oset, wt, along
+        self.evaluator, self.vertex_dims = evaluator, vertex_dims
+        self.quantities: tuple[str, ...] = QUANTITIES
         nx, nu = problem.model.nx, problem.model.nu
         self.nx, self.nu = nx, nu
         self.lo0 = np.concatenate([[oset.t_range[0]], oset.z_lower, oset.u_lower])
@@ -80,7 +96,15 @@ class _Space:
         else:
             self.axes = ([0] if mf.time_dependent else []) + [1 + i for i in mf.z_dims] \
                 + [1 + nx + i for i in mf.u_dims]
-        self.enc = ReferenceEnclosure(problem, need_u=bool(mf.ud_dims or (along and mf.u_dims)))
+        need_u = bool(mf.ud_dims or (along and mf.u_dims))
+        self.enc = ReferenceEnclosure(problem, need_u=need_u)
+        if evaluator == "centred":
+            key = ("centred-matrix", mf.kind, mf.frame)  # owned by the problem: built once
+            cm = problem._cache.get(key)
+            if cm is None:
+                cm = problem._cache[key] = CentredMatrix.from_matrix_function(mf)
+            self.cm = cm
+            self.vref = VectorReference(problem, need_u)
         zspan = oset.z_upper - oset.z_lower
         self.zspan = np.where(zspan > 0, zspan, 1.0)
         self.failed = 0
@@ -118,6 +142,8 @@ class _Space:
         """Natural-enclosure norm bounds per leaf and the time-axis split score (motion of the
         reference on the slice relative to the set's width in each component ``A`` depends
         on)."""
+        if self.evaluator == "centred":
+            return self._bounds_vector(LO, HI)
         n = LO.shape[0]
         Al = np.empty((n, self.nx, self.nx))
         Ah = np.empty((n, self.nx, self.nx))
@@ -132,6 +158,33 @@ class _Space:
             bad = np.isnan(Al[k]) | np.isnan(Ah[k])
             Al[k][bad], Ah[k][bad] = -np.inf, np.inf
         return interval_bounds(Al, Ah, self.wt), tscore
+
+    def _bounds_vector(self, LO: np.ndarray, HI: np.ndarray
+                       ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """:meth:`bounds` by the vectorised centred forms (docs/sound-bounds.md §2-§4)."""
+        nx = self.nx
+        xl, xh, udl, udh = self.vref(LO[:, 0], HI[:, 0])
+        if self.along:
+            if self.oset.kind == "reference-box":
+                zl = zh = np.zeros_like(xl)
+            else:
+                zl, zh = xl, xh
+            ul, uh = udl, udh
+        else:
+            zl, zh = LO[:, 1:1 + nx], HI[:, 1:1 + nx]
+            ul, uh = LO[:, 1 + nx:], HI[:, 1 + nx:]
+        enc = self.cm.enclose([zl, ul, xl, udl], [zh, uh, xh, udh])
+        self.failed += int(np.sum(enc["failed"]))
+        b, vscore = centred_bounds(enc, self.wt, self.quantities, self.vertex_dims)
+        # split score per parameter axis: t collects the reference variables' scores
+        score = np.zeros((LO.shape[0], LO.shape[1]))
+        for k, (a, i) in enumerate(self.cm.vars):
+            ax = 1 + i if a == 0 else (1 + nx + i if a == 1 else 0)
+            if self.along and a in (0, 1):
+                ax = 0
+            score[:, ax] += vscore[:, k]
+        score = np.where(np.isnan(score), np.inf, score)
+        return b, score
 
     def midpoint_values(self, LO: np.ndarray, HI: np.ndarray) -> dict[str, np.ndarray]:
         """Point values of the quantities at the box midpoints (lower estimates)."""
@@ -163,6 +216,21 @@ def _time_score(space: _Space, t0: float, t1: float) -> float:
     return np.inf if np.isnan(v) else v
 
 
+def _time_scores(space: _Space, slices: list[tuple[float, float]]) -> list[float]:
+    """:func:`_time_score` of every slice (vectorised for the centred evaluator)."""
+    if space.evaluator != "centred":
+        return [_time_score(space, a, b) for a, b in slices]
+    arr = np.array(slices, float)
+    xl, xh, udl, udh = space.vref(arr[:, 0], arr[:, 1])
+    xd, ud = space.mf.xd_dims, space.mf.ud_dims
+    sc = np.zeros(arr.shape[0])
+    if xd:
+        sc = np.maximum(sc, np.max((xh[:, xd] - xl[:, xd]) / space.zspan[xd], axis=1))
+    if ud:
+        sc = np.where(np.all(np.isfinite(udh[:, ud] - udl[:, ud]), axis=1), sc, np.inf)
+    return np.where(np.isnan(sc), np.inf, sc).tolist()
+
+
 def _time_slices(space: _Space, subdivisions: int, cap: int) -> np.ndarray:
     """Stage 1: bisect ``subdivisions`` equal time slices until the reference moves less than
     one error cell (score ``<= 1 / subdivisions``) on each, or ``cap`` slices."""
@@ -173,7 +241,7 @@ def _time_slices(space: _Space, subdivisions: int, cap: int) -> np.ndarray:
     slices = [(float(a), float(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
     target = 0.5 / subdivisions
     while len(slices) < cap:
-        scores = [_time_score(space, a, b) for a, b in slices]
+        scores = _time_scores(space, slices)
         worst = int(np.argmax(scores))
         if scores[worst] <= target:
             break
@@ -187,7 +255,10 @@ def _initial_grid(space: _Space, subdivisions: int, cap: int) -> tuple[np.ndarra
                                                                          dict[str, int]]:
     """Time slices (stage 1) times a uniform grid of ``k <= subdivisions`` pieces on every other
     relevant axis, with ``k`` reduced so that the grid has at most ``cap`` boxes."""
-    slices = _time_slices(space, subdivisions, max(subdivisions, cap // 4))
+    # the centred form linearises in x_d(t) too: coarse slices, refined by the branch and bound
+    tcap = INITIAL_SLICES_CENTRED if space.evaluator == "centred" else max(subdivisions,
+                                                                           cap // 4)
+    slices = _time_slices(space, subdivisions, max(subdivisions, tcap))
     axes = [a for a in space.axes if a != 0]
     k = subdivisions
     while k > 1 and slices.shape[0] * k ** len(axes) > cap:
@@ -242,10 +313,39 @@ def _probe_split(space: _Space, LO: np.ndarray, HI: np.ndarray, active: list[str
     return lo, hi, b, ts
 
 
+def _split_centred(space: _Space, LO: np.ndarray, HI: np.ndarray, TS: np.ndarray,
+                   idx: np.ndarray, wide: np.ndarray, active: list[str],
+                   scale: dict[str, float], span: np.ndarray) -> tuple:
+    """Split the boxes ``idx`` for the centred evaluator (docs/sound-bounds.md §5): wide boxes
+    (``wide``) by probing every axis, the others along the axis with the largest split score
+    (ties: the widest relative axis).  Returns children, their bounds and scores, and the
+    parent of each child."""
+    parts, parents = [], []
+    ip, isc = idx[wide], idx[~wide]
+    if ip.size:
+        lo, hi, b, ts = _probe_split(space, LO[ip], HI[ip], active, scale)
+        parts.append((lo, hi, b, ts))
+        parents.append(np.concatenate([ip, ip]))
+    if isc.size:
+        mask = np.full(LO.shape[1], -np.inf)
+        mask[space.axes] = 0.0
+        sc = TS[isc] + mask + 1e-12 * ((HI[isc] - LO[isc]) / span + mask)
+        lo, hi = _halves(LO[isc], HI[isc], np.argmax(sc, axis=1))
+        b, ts = space.bounds(lo, hi)
+        parts.append((lo, hi, b, ts))
+        parents.append(np.concatenate([isc, isc]))
+    nlo = np.vstack([p[0] for p in parts])
+    nhi = np.vstack([p[1] for p in parts])
+    nb = {q: np.concatenate([p[2][q] for p in parts]) for q in QUANTITIES}
+    nts = np.concatenate([p[3] for p in parts])
+    return nlo, nhi, nb, nts, np.concatenate(parents)
+
+
 def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: Weighting, *,
                  along: bool, lower: dict[str, float], subdivisions: int, max_boxes: int,
                  rtol: float = 0.02, probe: bool = True,
-                 focus: tuple[str, ...] | None = None) -> SoundResult:
+                 focus: tuple[str, ...] | None = None, evaluator: str = "centred",
+                 vertex_dims: int = VERTEX_DIMS) -> SoundResult:
     """Interval branch and bound of ``sup`` of each quantity over the set (or along x_d).
 
     Parameters
@@ -261,6 +361,12 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     focus : tuple of str, optional
         Refine only for these quantities (the budget goes to them); the others are still
         bounded soundly on the same leaves, only looser.  Default: all.
+    evaluator : {"centred", "mpmath"}
+        ``"centred"``: vectorised numpy enclosures with the centred forms of
+        docs/sound-bounds.md §2-§3 (intersected with the natural ones); ``"mpmath"``: the
+        reference evaluator (natural enclosures only).
+    vertex_dims : int
+        Variables whose vertices the centred form enumerates (docs/sound-bounds.md §3).
 
     Returns
     -------
@@ -268,7 +374,12 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         ``values[q]`` is an upper bound of ``sup q`` over the scope.
     """
     t0 = time.perf_counter()
-    space = _Space(problem, mf, oset, wt, along)
+    if evaluator not in EVALUATORS:
+        raise ValueError(f"unknown evaluator {evaluator!r} (known: {', '.join(EVALUATORS)})")
+    space = _Space(problem, mf, oset, wt, along, evaluator, vertex_dims)
+    # every quantity gets the centred form on every leaf; focus only steers the refinement
+    space.quantities = QUANTITIES
+    batch = SPLIT_BATCH_VECTOR if evaluator == "centred" else SPLIT_BATCH
     LO, HI, grid = _initial_grid(space, subdivisions, max(1, max_boxes // 3))
     B, TS = space.bounds(LO, HI)
     mids = space.midpoint_values(LO, HI)
@@ -289,18 +400,29 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
             converged[q] = bool(np.isfinite(top) and top - best_lo[q] <= rtol * scale[q])
             if converged[q]:
                 continue
-            order = np.argsort(-b)[:SPLIT_BATCH]
+            order = np.argsort(-b)[:batch]
             for i in order:
                 if b[i] > best_lo[q] + rtol * scale[q]:
                     to_split.add(int(i))
-        cost = 2 * len(to_split) * (len(space.axes) if probe else 1)
+        idx = np.array(sorted(to_split), dtype=int)
+        if evaluator == "centred":
+            wide = np.zeros(idx.size, bool)
+            if probe and len(space.axes) > 1:
+                wide = np.max(((HI[idx] - LO[idx]) / span)[:, space.axes], axis=1) \
+                    > CENTRED_PROBE
+            cost = 2 * (int(wide.sum()) * len(space.axes) + int((~wide).sum()))
+        else:
+            cost = 2 * len(to_split) * (len(space.axes) if probe else 1)
         if not to_split or evaluated + cost > max_boxes:
             break
         evaluated += cost
-        idx = np.array(sorted(to_split))
         active = [q for q in QUANTITIES if not converged[q]
                   and (focus is None or q in focus)]
-        if probe and len(space.axes) > 1:
+        parent = np.concatenate([idx, idx])  # _halves / _probe_split: first halves, then second
+        if evaluator == "centred":
+            nlo, nhi, nb, nts, parent = _split_centred(space, LO, HI, TS, idx, wide, active,
+                                                       scale, span)
+        elif probe and len(space.axes) > 1:
             nlo, nhi, nb, nts = _probe_split(space, LO[idx], HI[idx], active, scale)
         else:
             rel = (HI[idx] - LO[idx]) / span
@@ -313,7 +435,6 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
             nb, nts = space.bounds(nlo, nhi)
         TS = np.concatenate([TS, nts])
         nm = space.midpoint_values(nlo, nhi)
-        parent = np.concatenate([idx, idx])  # _halves / _probe_split: first halves, then second
         for q in QUANTITIES:
             best_lo[q] = max(best_lo[q], float(np.max(nm[q])))
             # a child lies in its parent, so the parent's bound also bounds the child
