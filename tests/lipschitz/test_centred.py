@@ -119,10 +119,9 @@ def test_convex_slope_box_needs_the_remainder(monkeypatch):
     # centred form decides
     monkeypatch.setattr(cmod, "interval_bounds", lambda lo, hi, wt: {
         q: np.full(lo.shape[0], np.inf) for q in ("l2", "LP", "mu")})
-    from stmpc_verify.lipschitz.sound import sound_bounds
-
     from stmpc_verify.lipschitz.norms import weighting as wfun
     from stmpc_verify.lipschitz.sets import matrix_function, operating_set
+    from stmpc_verify.lipschitz.sound import sound_bounds
 
     oset = operating_set(p)
     mf = matrix_function(p, oset.kind, "inertial")

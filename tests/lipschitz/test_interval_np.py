@@ -1,4 +1,4 @@
-"""The vectorised numpy interval evaluator against the mpmath reference (docs/sound-bounds.md §4)."""
+"""The numpy interval evaluator against the mpmath reference (docs/sound-bounds.md §4)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from stmpc_verify import load_problem
 from stmpc_verify import interval_np as inp
+from stmpc_verify import load_problem
 from stmpc_verify.interval import interval_eval
 from stmpc_verify.interval_np import NumpyIntervalProgram, compile_numpy
 from stmpc_verify.lipschitz.sets import matrix_function
