@@ -33,6 +33,9 @@ intervals of the same variable.
 
 The mpmath evaluator stays the reference: tests/lipschitz/test_interval_np.py checks that
 this enclosure contains the mpmath one's point values and agrees with it on random boxes.
+
+Size: over 400 lines because it is one interpreter, like :mod:`stmpc_verify.interval`: the
+operation rules, the compiler with its rewrite and the batch evaluator belong together.
 """
 
 from __future__ import annotations

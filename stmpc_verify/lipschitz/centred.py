@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from ..interval_np import compile_numpy
-from .norms import ROUNDING_MARGIN, Weighting, interval_bounds
+from .norms import ROUNDING_MARGIN, Weighting, interval_bounds, spectral_norm
 from .sets import MatrixFunction, ReferenceEnclosure
 
 #: Variables whose vertices are enumerated exactly (``2^V`` matrices per box).
@@ -46,12 +46,6 @@ def _down(x: np.ndarray) -> np.ndarray:
 
 def _lmax_sym(S: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(S)[..., -1]
-
-
-def _norm2(X: np.ndarray) -> np.ndarray:
-    """Spectral norm via ``lambda_max(X^T X)`` (cheaper than an SVD; rounding in the margin)."""
-    G = np.swapaxes(X, -1, -2) @ X
-    return np.sqrt(np.maximum(_lmax_sym(0.5 * (G + np.swapaxes(G, -1, -2))), 0.0))
 
 
 def _fro(X: np.ndarray) -> np.ndarray:
@@ -230,15 +224,15 @@ def centred_bounds(enc: dict[str, np.ndarray], wt: Weighting, quantities: tuple[
     mag = np.abs(Ac) + np.sum(np.abs(Dv), axis=1) + R
     # the vertices use dmax symmetrically (|delta_k| <= dmax_k): a superset of the box
     if "l2" in quantities:
-        l2v = np.max(_norm2(verts), axis=1) + _norm2(R)
+        l2v = np.max(spectral_norm(verts), axis=1) + spectral_norm(R)
         l2c = l2v + ROUNDING_MARGIN * _fro(mag)
         out["l2"] = np.minimum(nat["l2"], np.where(bad, np.inf, l2c))
     # ||W X W^-1|| for |X| <= R: the magnitude bound, or cond(W) ||R|| (docs/sound-bounds.md §3)
-    Rw = np.minimum(_norm2(wt.absW @ R @ wt.absWinv), wt.cond * _norm2(R))
+    Rw = np.minimum(spectral_norm(wt.absW @ R @ wt.absWinv), wt.cond * spectral_norm(R))
     margin = ROUNDING_MARGIN * _fro(wt.absW @ mag @ wt.absWinv)
     Mv = W @ verts @ Wi
     if "LP" in quantities:
-        LPp = np.max(_norm2(Mv), axis=1) + Rw + margin
+        LPp = np.max(spectral_norm(Mv), axis=1) + Rw + margin
         out["LP"] = np.minimum(nat["LP"], np.where(bad, np.inf, LPp * wt.inflation))
     if "mu" in quantities:
         mup = np.max(_lmax_sym(0.5 * (Mv + np.swapaxes(Mv, -1, -2))), axis=1) + Rw + margin

@@ -96,6 +96,15 @@ def point_values(A: np.ndarray, wt: Weighting) -> dict[str, np.ndarray]:
             "mu": np.linalg.eigvalsh(S)[:, -1]}
 
 
+def spectral_norm(X: np.ndarray) -> np.ndarray:
+    """``||X||_2`` of each matrix of a stack as ``sqrt(lambda_max(X^T X))`` (cheaper than an
+    SVD; the largest eigenvalue of the Gram matrix is computed to a few ulp of ``||X||^2``, far
+    inside :data:`ROUNDING_MARGIN`)."""
+    G = np.swapaxes(X, -1, -2) @ X
+    lam = np.linalg.eigvalsh(0.5 * (G + np.swapaxes(G, -1, -2)))[..., -1]
+    return np.sqrt(np.maximum(lam, 0.0))
+
+
 def interval_bounds(lo: np.ndarray, hi: np.ndarray, wt: Weighting) -> dict[str, np.ndarray]:
     """Upper bounds of ``l2``, ``LP``, ``mu`` over interval matrices ``[lo, hi]`` (stacks
     ``(n, nx, nx)``); ``inf`` where an entry is unbounded."""
@@ -114,7 +123,7 @@ def interval_bounds(lo: np.ndarray, hi: np.ndarray, wt: Weighting) -> dict[str, 
     fro = lambda X: np.sqrt(np.sum(X * X, axis=(1, 2)))  # noqa: E731
     m_a = ROUNDING_MARGIN * (fro(Ac) + fro(Ar))
     m_m = ROUNDING_MARGIN * (fro(Mc) + fro(Mr))
-    nrm = lambda X: np.linalg.norm(X, 2, axis=(1, 2))  # noqa: E731
+    nrm = spectral_norm
     # mid-radius and magnitude bounds; both valid, the smaller is kept
     l2 = np.minimum(nrm(Ac) + nrm(Ar), nrm(np.abs(Ac) + Ar)) + m_a
     LPp = np.minimum(nrm(Mc) + nrm(Mr), nrm(np.abs(Mc) + Mr)) + m_m  # in the P' = W^T W norm

@@ -20,6 +20,13 @@ always cover the set); ``converged`` only says whether the requested tightness w
 A leaf whose enclosure fails (operation domain, unbounded entry) has bound ``inf`` and is
 split first; an ``inf`` that survives the budget makes the bound ``inf`` (reported, never
 replaced by a finite guess).
+
+Two evaluators (``evaluator``): ``"centred"`` (default; vectorised numpy enclosures and the
+centred forms of docs/sound-bounds.md §2-§3, split rule of §5) and ``"mpmath"`` (the reference:
+natural enclosures by :mod:`mpmath.iv`, steps 1-3 above).
+
+Size: over 400 lines because the one branch-and-bound loop serves both evaluators, and their
+leaf bounds and split rules sit next to it.
 """
 
 from __future__ import annotations
