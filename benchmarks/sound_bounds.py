@@ -36,7 +36,12 @@ def main() -> None:
     import numpy as np
 
     from stmpc_verify import load_problem
-    from stmpc_verify.lipschitz import MAX_BOXES_SET, MAX_BOXES_SET_CENTRED, QUANTITIES
+    from stmpc_verify.lipschitz import (
+        MAX_BOXES_SET,
+        MAX_BOXES_SET_CENTRED,
+        QUANTITIES,
+        refinement_focus,
+    )
     from stmpc_verify.lipschitz.norms import weighting
     from stmpc_verify.lipschitz.sampled import draw_samples
     from stmpc_verify.lipschitz.sets import matrix_function, operating_set
@@ -53,7 +58,7 @@ def main() -> None:
         mf = matrix_function(prob, oset.kind, design["frame"])
         smp = draw_samples(prob, mf, oset, wt, lp.samples, prob.scenario.seed, along=False)
         lower = {q: float(smp.values[q].max()) for q in QUANTITIES}
-        focus = ("mu",) if prob.scenario.trigger.bound == "lognorm" else None
+        focus = refinement_focus(prob.scenario.trigger.bound)
         row = {"sampled": lower, "focus": focus}
         print(f"{name}  (focus {focus})")
         print("  sampled  " + "  ".join(f"{q} {lower[q]:8.3f}" for q in QUANTITIES))

@@ -39,8 +39,8 @@ from .sampled import draw_samples, evt_estimate
 from .sets import FRAMES, matrix_function, operating_set
 from .sound import sound_bounds
 
-__all__ = ["Estimate", "LipschitzReport", "lipschitz_constants", "trigger_lipschitz",
-           "trigger_lognorm",
+__all__ = ["Estimate", "LipschitzReport", "lipschitz_constants", "refinement_focus",
+           "trigger_lipschitz", "trigger_lognorm",
            "METHODS", "QUANTITIES"]
 
 METHODS = ("sampled", "evt", "sound")
@@ -320,6 +320,26 @@ def _compute(problem: Problem, wt, frame: str, methods: tuple[str, ...], seed: i
                            notes=notes, seed=seed)
 
 
+def refinement_focus(bound: str) -> tuple[str, ...]:
+    """The quantities the sound branch and bound refines for a trigger bound form.
+
+    The ``lognorm`` form uses ``mu`` only (docs/bound-forms.md §1); the other forms use
+    ``L_P``, and ``mu`` is refined too because it decides what a ``lognorm`` variant of the
+    design would get; ``l2`` is only reported (docs/sound-bounds.md §5).  The others stay
+    sound upper bounds on the same leaves, only looser.
+
+    Parameters
+    ----------
+    bound : str
+        ``trigger.bound`` of the scenario.
+
+    Returns
+    -------
+    tuple of str
+    """
+    return ("mu",) if bound == "lognorm" else ("LP", "mu")
+
+
 def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, smp,  # noqa: ANN001
                      subdiv: int, budget: int, rtol: float,
                      contract_error: str | None) -> list[Estimate]:
@@ -331,9 +351,7 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
     t = time.perf_counter()
     reason = contract_error
     res = None
-    # the lognorm form uses mu only: the refinement budget goes to mu (docs/bound-forms.md §1);
-    # l2 and L_P stay sound upper bounds on the same leaves, only looser
-    focus = ("mu",) if problem.scenario.trigger.bound == "lognorm" else None
+    focus = refinement_focus(problem.scenario.trigger.bound)
     if reason is None:
         try:
             res = sound_bounds(problem, mf, oset, wt, along=along,

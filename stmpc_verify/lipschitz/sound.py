@@ -56,6 +56,8 @@ EVALUATORS = ("centred", "mpmath")
 #: of the set on some axis (large boxes, where the natural bound often wins); smaller boxes
 #: are split along the axis with the largest split score (docs/sound-bounds.md §5).
 CENTRED_PROBE = 0.6
+#: Share of the budget the first ``focus`` quantity gets to itself (docs/sound-bounds.md §5).
+PRIORITY_SHARE = 0.5
 #: Initial time slices of the centred evaluator (at least ``subdivisions``).
 INITIAL_SLICES_CENTRED = 16
 
@@ -366,8 +368,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     rtol : float
         Requested tightness ``bound - lower <= rtol * scale``.
     focus : tuple of str, optional
-        Refine only for these quantities (the budget goes to them); the others are still
-        bounded soundly on the same leaves, only looser.  Default: all.
+        Refine only for these quantities (the budget goes to them; the first one alone for
+        the first :data:`PRIORITY_SHARE` of the budget); the others are still bounded soundly
+        on the same leaves, only looser.  Default: all.
     evaluator : {"centred", "mpmath"}
         ``"centred"``: vectorised numpy enclosures with the centred forms of
         docs/sound-bounds.md §2-§3 (intersected with the natural ones); ``"mpmath"``: the
@@ -398,8 +401,12 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     converged = {q: False for q in QUANTITIES}
     while True:
         to_split: set[int] = set()
+        # the first focus quantity has the budget to itself for its first PRIORITY_SHARE
+        lead = focus[0] if focus else None
+        solo = (lead is not None and len(focus) > 1 and not converged[lead]
+                and evaluated < PRIORITY_SHARE * max_boxes)
         for q in QUANTITIES:
-            if focus is not None and q not in focus:
+            if (focus is not None and q not in focus) or (solo and q != lead):
                 converged[q] = False
                 continue
             b = np.where(alive, B[q], -np.inf)
