@@ -52,8 +52,8 @@ MAX_BOXES_REFERENCE = 600
 #: Default evaluator of the sound bound (docs/sound-bounds.md §4-§5); ``"mpmath"`` is the
 #: reference evaluator (natural enclosures, one box at a time).
 SOUND_EVALUATOR = "centred"
-#: Default set budget of the centred evaluator (its boxes are cheaper: docs/sound-bounds.md §6).
-MAX_BOXES_SET_CENTRED = 6000
+#: Default set budget of the centred evaluator (docs/sound-bounds.md §5-§6).
+MAX_BOXES_SET_CENTRED = 3000
 #: Requested tightness of the sound bound relative to the best lower value.
 SOUND_RTOL = 0.02
 #: Points of the deterministic time grid of the profile along the reference.

@@ -270,7 +270,10 @@ def _initial_grid(space: _Space, subdivisions: int, cap: int) -> tuple[np.ndarra
     slices = _time_slices(space, subdivisions, max(subdivisions, tcap))
     axes = [a for a in space.axes if a != 0]
     k = subdivisions
-    while k > 1 and slices.shape[0] * k ** len(axes) > cap:
+    # centred: an even k puts a cut at the centre of a symmetric error box, where the kinks
+    # of |.| in the damping of a mechanical model sit (docs/sound-bounds.md §5)
+    while k > 1 and (slices.shape[0] * k ** len(axes) > cap
+                     or (space.evaluator == "centred" and k % 2)):
         k -= 1
     cuts = [np.linspace(space.lo0[a], space.hi0[a], k + 1) for a in axes]
     LO, HI = [], []
