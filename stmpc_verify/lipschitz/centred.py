@@ -48,6 +48,10 @@ def _lmax_sym(S: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(S)[..., -1]
 
 
+def _nan_any(L: np.ndarray, U: np.ndarray) -> np.ndarray:
+    return np.any(np.isnan(L) | np.isnan(U), axis=(1, 2))
+
+
 def _fro(X: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(X * X, axis=(-1, -2)))
 
@@ -134,7 +138,10 @@ class CentredMatrix:
         RT = np.where(dcont & np.isfinite(RT), RT, np.inf)
         return {"Al": Al, "Ah": Ah, "cont": cont, "Dl": Dl, "Dh": Dh, "Ac": Ac, "RT": RT,
                 "Arad": _up(np.maximum(Ach - Ac, Ac - Acl)), "Dc": 0.5 * (Dcl + Dch),
-                "dmax": dmax, "failed": failed | cfail}
+                "dmax": dmax,
+                # a box fails only if A (or its centre value) does; a derivative that cannot
+                # be enclosed only disables the linear model of the entries it feeds (§2)
+                "failed": _nan_any(Al, Ah) | _nan_any(Acl, Ach)}
 
     def _eval(self, lo, hi):  # noqa: ANN001,ANN202
         res, conts, failed = self.prog.evaluate(lo, hi)
@@ -177,18 +184,23 @@ def centred_bounds(enc: dict[str, np.ndarray], wt: Weighting, quantities: tuple[
         width = enc["dmax"] * _fro(np.maximum(enc["Dh"] - enc["Dc"], enc["Dc"] - enc["Dl"]))
         return nat, np.where(np.isfinite(width), width, np.inf)
     n = enc["Ac"].shape[0]
-    bad = enc["failed"] | ~np.all(np.isfinite(enc["Al"]) & np.isfinite(enc["Ah"]),
-                                  axis=(1, 2)) | ~np.all(np.isfinite(enc["Dl"])
-                                                         & np.isfinite(enc["Dh"]), axis=(1, 2, 3))
+    bad = enc["failed"] | ~np.all(np.isfinite(enc["Al"]) & np.isfinite(enc["Ah"])
+                                  & np.isfinite(enc["Ac"]), axis=(1, 2))
+
     def clean(X):  # noqa: ANN001,ANN202
         return np.where(np.isfinite(X), X, 0.0)
+    dfin = np.isfinite(enc["Dl"]) & np.isfinite(enc["Dh"]) & np.isfinite(enc["Dc"])
     Ac, Dc = clean(enc["Ac"]), clean(enc["Dc"])
     Dl, Dh, Al, Ah = clean(enc["Dl"]), clean(enc["Dh"]), clean(enc["Al"]), clean(enc["Ah"])
     cont = enc["cont"]
     dmax = enc["dmax"]
-    # §2: remainder of the linearisation, entrywise
-    Ddev = np.maximum(Dh - Dc, Dc - Dl)
-    R = enc["Arad"] + np.minimum(np.einsum("nk,nkij->nij", dmax, Ddev), enc["RT"])
+    # §2: remainder of the linearisation, entrywise; a derivative entry without a finite
+    # enclosure makes the remainder of its entry huge (so the natural model is used there),
+    # unless its variable does not vary on the box (d_k = 0: 0 * 1e300 = 0)
+    Ddev = np.where(dfin, np.maximum(Dh - Dc, Dc - Dl), 1e300)
+    Dc = np.where(dfin, Dc, 0.0)
+    RT = np.where(np.all(dfin, axis=1), enc["RT"], np.inf)  # (2b) needs every D_k bounded
+    R = enc["Arad"] + np.minimum(np.einsum("nk,nkij->nij", dmax, Ddev), RT)
     # per entry, the natural model (midpoint of the natural enclosure, its half-width) where
     # the linear one does not help (e.g. at a kink of |.|, where D_k(B) - D_k(c) is of order
     # one) or is not valid (the entry is not continuous on the box)
