@@ -128,3 +128,12 @@ def test_convex_slope_box_needs_the_remainder(monkeypatch):
     res = sound_bounds(p, mf, oset, wfun(np.eye(1), 1), along=False, lower={},
                        subdivisions=1, max_boxes=1)
     assert res.values["mu"] < truth
+
+
+def test_unbounded_derivative_falls_back_to_the_natural_entry():
+    """A = [[sqrt x, 0], [0, -1]] on x in [0, 1]: dA/dx has a pole at 0, so that entry uses its
+    natural enclosure; the bound is finite and above the truth sup mu = 1."""
+    expr = ca.vertcat(ca.horzcat(ca.sqrt(X), 0.0), ca.horzcat(0.0, -1.0))
+    b, enc, *_ = _bounds(expr, np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.eye(2))
+    assert not np.all(np.isfinite(enc["Dl"]))
+    assert 1.0 <= b["mu"][0] <= 1.0 + 1e-6
