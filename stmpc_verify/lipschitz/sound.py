@@ -390,8 +390,10 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     if evaluator not in EVALUATORS:
         raise ValueError(f"unknown evaluator {evaluator!r} (known: {', '.join(EVALUATORS)})")
     space = _Space(problem, mf, oset, wt, along, evaluator, vertex_dims)
-    # every quantity gets the centred form on every leaf; focus only steers the refinement
-    space.quantities = QUANTITIES
+    # the refined quantities, and L_P and mu always, get the centred form on every leaf; l2
+    # (only reported) keeps the natural bound unless it is refined (docs/sound-bounds.md §5)
+    space.quantities = tuple(q for q in QUANTITIES
+                             if q != "l2" or focus is None or "l2" in focus)
     batch = SPLIT_BATCH_VECTOR if evaluator == "centred" else SPLIT_BATCH
     LO, HI, grid = _initial_grid(space, subdivisions, max(1, max_boxes // 3))
     B, TS = space.bounds(LO, HI)
