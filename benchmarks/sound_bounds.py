@@ -8,7 +8,7 @@ For each scenario (default: the five shipped designs of docs/sound-bounds.md §6
 ``set``, prints the sampled lower value, each evaluator's sound bound of ``l2``, ``LP``,
 ``mu`` with the ratio sound / sampled, and the wall time, each evaluator at the budget
 ``certify`` gives it (the scenario's ``lipschitz.sound_boxes``, else 3000 boxes for mpmath and
-6000 for centred; ``--budget`` overrides) (one run each, same process; read
+5000 for centred; ``--budget`` overrides) (one run each, same process; read
 timings as ratios).  ``P`` and the frame are read from the shipped certificate
 ``certificates/SCENARIO.json`` (the terminal stage is not rerun).
 """

@@ -53,7 +53,7 @@ MAX_BOXES_REFERENCE = 600
 #: reference evaluator (natural enclosures, one box at a time).
 SOUND_EVALUATOR = "centred"
 #: Default set budget of the centred evaluator (docs/sound-bounds.md §5-§6).
-MAX_BOXES_SET_CENTRED = 3000
+MAX_BOXES_SET_CENTRED = 5000
 #: Requested tightness of the sound bound relative to the best lower value.
 SOUND_RTOL = 0.02
 #: Points of the deterministic time grid of the profile along the reference.

@@ -47,7 +47,7 @@ from .sets import MatrixFunction, OperatingSet, ReferenceEnclosure
 #: Leaves split per quantity per refinement round (mpmath evaluator; the vectorised one
 #: splits up to :data:`SPLIT_BATCH_VECTOR`).
 SPLIT_BATCH = 8
-SPLIT_BATCH_VECTOR = 64
+SPLIT_BATCH_VECTOR = 160
 #: Evaluators: ``"centred"`` (numpy, vectorised, centred forms of docs/sound-bounds.md §2-§3
 #: intersected with the natural ones) and ``"mpmath"`` (the reference: natural enclosures by
 #: :mod:`mpmath.iv`, one box at a time).
