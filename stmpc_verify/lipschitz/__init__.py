@@ -351,7 +351,8 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
     t = time.perf_counter()
     reason = contract_error
     res = None
-    focus = refinement_focus(problem.scenario.trigger.bound)
+    # along the reference (cheap: time is the only axis) every quantity is refined
+    focus = refinement_focus(problem.scenario.trigger.bound) if not along else None
     if reason is None:
         try:
             res = sound_bounds(problem, mf, oset, wt, along=along,

@@ -265,8 +265,9 @@ def _initial_grid(space: _Space, subdivisions: int, cap: int) -> tuple[np.ndarra
     """Time slices (stage 1) times a uniform grid of ``k <= subdivisions`` pieces on every other
     relevant axis, with ``k`` reduced so that the grid has at most ``cap`` boxes."""
     # the centred form linearises in x_d(t) too: coarse slices, refined by the branch and bound
-    tcap = INITIAL_SLICES_CENTRED if space.evaluator == "centred" else max(subdivisions,
-                                                                           cap // 4)
+    # (along the reference time is the only axis: the slices are the whole grid)
+    tcap = (INITIAL_SLICES_CENTRED if space.evaluator == "centred" and not space.along
+            else max(subdivisions, cap // 4))
     slices = _time_slices(space, subdivisions, max(subdivisions, tcap))
     axes = [a for a in space.axes if a != 0]
     k = subdivisions
