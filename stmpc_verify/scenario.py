@@ -234,7 +234,8 @@ class LipschitzSpec(_Strict):
     evt_blocks: int = Field(50, ge=5)
     subdivisions: int = Field(4, ge=1, description="boxes per dimension for the sound bound")
     sound_boxes: int | None = Field(None, ge=10, description="evaluation budget of the sound "
-                                    "branch and bound over the set (default 3000)")
+                                    "branch and bound over the set (default 5000; 3000 with "
+                                    "the mpmath evaluator)")
     use: Literal["computed", "paper"] = Field(
         "computed", description="which L the trigger and conditions use")
 
