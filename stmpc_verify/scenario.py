@@ -194,6 +194,11 @@ class TerminalSpec(_Strict):
         None, description="half-widths of the error box whose vertices the SDP covers")
     region_samples: int = Field(4000, ge=10)
     worst_case_starts: int = Field(16, ge=1)
+    region_evidence: Literal["worst-case-search", "sound"] = Field(
+        "worst-case-search", description="evidence level Assumption 2(2) on X_r must reach "
+        "(A2.region); 'sound' = the ray-wise Taylor bound of docs/sound-region.md")
+    sound_budget: float = Field(20.0, gt=0, le=3600, description="seconds for the sound "
+                                "level's branch and bound (docs/sound-region.md §6)")
 
     @model_validator(mode="after")
     def _two_of_three(self) -> TerminalSpec:

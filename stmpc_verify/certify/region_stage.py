@@ -39,6 +39,17 @@ def structural_check(problem: Problem, design: Design, fc: dict[str, Any]) -> Ch
     return lyapunov_structural(cands)
 
 
+def require_level(check: Check, level: str) -> Check:
+    """``A2.region`` under ``terminal.region_evidence = "sound"`` (docs/sound-region.md §6):
+    a pass below the sound level becomes ``inconclusive`` (never ``holds``); a fail stays."""
+    if level != "sound" or check.verdict != "holds" or check.evidence in (Evidence.SOUND,
+                                                                          Evidence.ANALYTIC):
+        return check
+    note = (f"terminal.region_evidence = 'sound': Assumption 2(2) at r = {check.data['r']:.6g} "
+            f"holds only at the {check.evidence.value} level; {check.note}").strip("; ")
+    return check.model_copy(update={"verdict": "inconclusive", "margin": None, "note": note})
+
+
 def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: StageData) -> None:
     """A2.region at the design's ``r`` (evidence per level, the engine's
     ``assumption2_evidence``) and the largest radius per level (``terminal_region``; reused
@@ -46,15 +57,20 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
     from ..terminal.region import RegionResult, assumption2_evidence, terminal_region
 
     ev = assumption2_evidence(problem, design.P, design.K, design.frame, design.r, seed=seed)
-    data.checks.append(lyapunov_region(
+    check = lyapunov_region(
         r=design.r, evidence=ev,
         method="dense sampling of X_r x t (seeded), multi-start IPOPT worst-case search, "
-               "interval-Hessian sound test (stmpc_verify.terminal.region)"))
+               "interval-Hessian and ray-wise Taylor sound tests (stmpc_verify.terminal.region, "
+               "docs/sound-region.md)")
+    data.checks.append(require_level(check, problem.scenario.terminal.region_evidence))
     reg = term.region
     if not isinstance(reg, RegionResult):
         reg = terminal_region(problem, design.P, design.K, design.frame, seed=seed)
     rs = {k: (None if v is None else float(v)) for k, v in reg.r.items()}
     out: dict[str, Any] = {"r_by_level": rs, "r_input": float(reg.r_input),
+                           "r_level": check.evidence.value if check.verdict == "holds"
+                           else None,
+                           "required_level": problem.scenario.terminal.region_evidence,
                            "timings": reg.timings, "notes": reg.notes,
                            "worst": {k: {kk: vv for kk, vv in v.items()
                                          if kk in ("r", "max_value", "argmax_t", "starts",

@@ -354,8 +354,35 @@ def assumption2_evidence(problem: Problem | TerminalSystem, P: np.ndarray, K: np
                 w.update(max_value=s["max_value"], argmax_e=s["argmax_e"],
                          argmax_t=s["argmax_t"], holds=s["holds"])
     if "sound" in levels:
-        out["sound"] = assumption2_sound(system, P, K, r)
+        out["sound"] = _sound_at(system, P, K, r, _budget(ts), ray=_ray_on(ts))
     return out
+
+
+def _budget(tsp: Any) -> float:
+    return float(tsp.sound_budget) if tsp is not None else 20.0
+
+
+def _ray_on(tsp: Any) -> bool:
+    """The ray-wise branch and bound runs when the scenario asks for the sound level
+    (``terminal.region_evidence = "sound"``) or for a bare :class:`TerminalSystem`."""
+    return tsp is None or tsp.region_evidence == "sound"
+
+
+def _sound_at(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
+              budget: float, ray: bool = True) -> dict[str, Any]:
+    """``sound`` evidence at ``r``: the box-Hessian test, then the ray-wise Taylor branch and
+    bound of docs/sound-region.md when the first does not pass (either proof suffices)."""
+    from .region_sound import sound_radius
+
+    rec = assumption2_sound(system, P, K, r)
+    if rec.get("verdict") == "holds" or not ray:
+        return rec
+    ray = sound_radius(system, P, K, r, time_budget=budget)
+    ray["box_hessian"] = {k: rec.get(k) for k in ("verdict", "max_value", "reason")}
+    if ray["verdict"] == "inconclusive" and rec.get("verdict") != "inconclusive":
+        ray["verdict"] = rec["verdict"]   # the box test decided "fails-test"
+    ray["max_value"] = rec.get("max_value")
+    return ray
 
 
 @dataclass
@@ -426,6 +453,13 @@ class RegionResult:
         return out
 
 
+def _ray_sound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
+               budget: float) -> dict[str, Any]:
+    from .region_sound import sound_radius
+
+    return sound_radius(system, P, K, r, time_budget=budget)
+
+
 def _jsonable(obj: Any) -> Any:
     return to_jsonable(obj)
 
@@ -472,8 +506,9 @@ def terminal_region(problem: Problem | TerminalSystem, P: np.ndarray, K: np.ndar
     The H4 radius ``r_u`` caps every level. ``sampled`` and ``worst-case-search`` are bisected
     (the worst-case bracket starts at the sampled radius: its maxima dominate the sampled ones).
     ``sound`` tests the worst-case radius and ``sound_trials - 1`` radii shrunk by
-    :data:`SOUND_SHRINK` each; the first that
-    passes is the sound radius (a certified lower bound, not a bisection optimum), else ``None``.
+    :data:`SOUND_SHRINK` each with the box-Hessian test, then runs the ray-wise Taylor branch
+    and bound of docs/sound-region.md towards ``min(r_u, worst-case radius)``; the larger proved
+    radius is the sound radius (a certified lower bound, not a bisection optimum), else ``None``.
     ``alpha`` (default: the scenario's) gives ``d = alpha r`` per level.
     """
     system = _as_system(problem, frame)
@@ -560,8 +595,18 @@ def terminal_region(problem: Problem | TerminalSystem, P: np.ndarray, K: np.ndar
             if rec.get("verdict") == "inconclusive":
                 break
             r_try *= SOUND_SHRINK
+        r_cap = min(float(r_u), float(rs.get("worst-case-search") or r_s))
+        ray = (_ray_sound(system, P, K, r_cap, _budget(tsp))
+               if r_cap > 0 and _ray_on(tsp) else None)
+        if ray is not None and ray.get("r") and ray["r"] > (rs["sound"] or 0.0):
+            rs["sound"] = float(ray["r"])
         worst["sound"] = {"trials": trials, "method": "interval Hessian over the bounding "
-                          "box of X_r, time slabs"}
+                          "box of X_r, time slabs; ray-wise Taylor branch and bound "
+                          "(docs/sound-region.md)",
+                          "ray": None if ray is None else
+                          {k: ray.get(k) for k in ("r", "r_target", "verdict", "leaves", "evals",
+                                                   "orders", "limiting", "stopped", "reason",
+                                                   "time")}}
         if rs["sound"] is None:
             notes.append("sound level: no radius passed the Hessian/interval test "
                          "(inconclusive, not a failure)")
