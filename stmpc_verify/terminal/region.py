@@ -26,6 +26,10 @@
     slab; an interval matrix ``[C - D, C + D]`` is NSD if ``lambda_max(C) + ||D||_2 <= 0``
     (padded for floating-point rounding of the eigenvalue). When the test fails, or the
     enclosure cannot be computed, the level says so (``inconclusive``), never ``holds``.
+    When that box test fails, the ray-wise Taylor branch and bound of
+    :mod:`stmpc_verify.terminal.region_sound` (docs/sound-region.md) is the second sound proof;
+    it runs for a bare :class:`TerminalSystem` and for scenarios with
+    ``terminal.region_evidence = "sound"`` (budget ``terminal.sound_budget`` seconds).
 
 For each level the largest admissible ``r`` (not above the H4 radius) is found by bisection;
 the max of ``g`` over nested ellipsoids is non-decreasing in ``r``.

@@ -17,6 +17,10 @@ the certified radius is the minimum over the leaves, and the leaf that limits it
 (docs/sound-region.md §6). Every enclosure is :mod:`stmpc_verify.interval` (outward-rounded
 ``mpmath.iv``); an enclosure that cannot be computed, or a model that is not ``C^1`` in ``e``
 by the check of §5, makes the level ``inconclusive``, never ``holds``.
+
+Size: over 400 lines because the re-traced instruction list (§4, §5), the ray program built
+from it, the leaf bounds and the branch and bound are one algorithm whose parts share the
+program's output layout.
 """
 
 from __future__ import annotations
@@ -45,7 +49,11 @@ _REFUSED = {ca.OP_SIGN: "sign", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax",
             ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil", ca.OP_FMOD: "fmod"}
 
 
-class NotC1Error(ValueError):
+class PreconditionError(ValueError):
+    """A precondition of the ray-wise bound does not hold (docs/sound-region.md §3, §5)."""
+
+
+class NotC1Error(PreconditionError):
     """``g`` is not shown to be continuously differentiable in ``e`` (docs/sound-region.md §5)."""
 
 
@@ -250,8 +258,14 @@ def _crossing_jumps(prog: interval.IntervalProgram, leaf: _Leaf, S: float, a0: t
             return None
         res = prog([np.array([s_lo]), leaf.lo, np.array([leaf.t0])],
                    [np.array([s_hi]), leaf.hi, np.array([leaf.t1])])
-        Jl, Ju = res[3]
-        jk = max(abs(float(Jl.ravel()[k])), abs(float(Ju.ravel()[k])))
+        jl, ju = float(res[3][0].ravel()[k]), float(res[3][1].ravel()[k])
+        # h'' steps by +J_k where a_k increases through 0 and by -J_k where it decreases
+        if dl[k] > 0.0:
+            jk = max(0.0, ju)
+        elif du[k] < 0.0:
+            jk = max(0.0, -jl)
+        else:
+            jk = max(abs(jl), abs(ju))
         if jk > 0.0:
             total += jk
             first = min(first, s_lo)
@@ -378,6 +392,13 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
                                      "boxes and time slabs (docs/sound-region.md)"}
     try:
         out["c1"] = check_c1(system.closed_loop_terms)
+        ts = system.times(11)
+        f0 = np.abs(np.array(system.F.map(ts.size)(np.zeros((nx, ts.size)),
+                                                    np.zeros((system.nu, ts.size)),
+                                                    ts[None, :]))).max()
+        if not f0 <= 1e-8:      # h'(0) = 0 needs F(0, 0, t) = 0 (§3)
+            raise PreconditionError(f"F(0, 0, t) = {f0:.3g} != 0: the reference is not a solution "
+                             "of the error system")
         prog = interval.compile_interval(ray_function(system, P, K, W))
         hprog = interval.compile_interval(hessian_near_zero(system, P, K))
         lams: dict[tuple[float, float], float] = {}
@@ -420,7 +441,7 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
                 heapq.heappush(heap, (child.r, uid, i, child))
                 uid += 1
     except (interval.UnsupportedOperationError, interval.IntervalDomainError,
-            NotC1Error) as exc:
+            PreconditionError) as exc:
         out.update(verdict="inconclusive", r=None, holds=False,
                    reason=f"{type(exc).__name__}: {exc}", time=time.perf_counter() - tic)
         return out

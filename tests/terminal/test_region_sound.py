@@ -105,3 +105,31 @@ def test_auv_design_sound_radius_never_above_worst_case() -> None:
     assert res["verdict"] in ("holds", "fails-test")
     assert res["r"] is not None and res["r"] <= r_w
     assert math.isfinite(res["r"])
+
+
+def test_auv_leaf_radius_is_not_refuted_by_samples_in_its_directions() -> None:
+    """A small direction box of the AUV design: the radius it proves (locally; it may exceed the
+    global worst-case radius, which is a minimum over all directions) has no sampled violation
+    among directions and times of the box, inside or on its boundary."""
+    from stmpc_verify import interval, load_problem
+    from stmpc_verify.terminal import terminal_system
+
+    q = json.loads((ROOT / "certificates" / "paper-case1-tuned.json").read_text())["quantities"]
+    P, K = np.array(q["P"]), np.array(q["K"])
+    r_w = q["region"]["r_by_level"]["worst-case-search"]
+    sysm = terminal_system(load_problem("paper-case1-tuned"), q["frame"])
+    W = np.linalg.inv(np.linalg.cholesky(P)).T
+    prog = interval.compile_interval(rs.ray_function(sysm, P, K, W))
+    hprog = interval.compile_interval(rs.hessian_near_zero(sysm, P, K))
+    lo, hi = -0.125 * np.ones(6), 0.125 * np.ones(6)
+    lo[0] = hi[0] = 1.0
+    lam = rs.quadratic_bound_adaptive(hprog, W, 3.0, 3.5, 1e-9 * r_w)
+    leaf = rs._Leaf(lo, hi, 3.0, 3.5, 0)
+    rs._evaluate(prog, lam, leaf, 2.0 * r_w)
+    assert leaf.r > 0.0 and leaf.how == "order-3"
+    rng = np.random.default_rng(1)
+    C = rng.uniform(lo, hi, size=(400, 6))
+    rho = leaf.r * np.r_[np.ones(200), rng.uniform(0, 1, 200)]
+    E = (W @ (C / np.linalg.norm(C, axis=1)[:, None]).T) * rho
+    vals = sysm.vdot_plus_e(E, rng.uniform(3.0, 3.5, 400), P, K)
+    assert vals.max() <= 0.0
