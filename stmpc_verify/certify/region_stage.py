@@ -62,7 +62,8 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
         method="dense sampling of X_r x t (seeded), multi-start IPOPT worst-case search, "
                "interval-Hessian and ray-wise Taylor sound tests (stmpc_verify.terminal.region, "
                "docs/sound-region.md)")
-    data.checks.append(require_level(check, problem.scenario.terminal.region_evidence))
+    check = require_level(check, problem.scenario.terminal.region_evidence)
+    data.checks.append(check)
     reg = term.region
     if not isinstance(reg, RegionResult):
         reg = terminal_region(problem, design.P, design.K, design.frame, seed=seed)

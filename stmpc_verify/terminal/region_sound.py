@@ -185,6 +185,25 @@ def hessian_near_zero(system: TerminalSystem, P: np.ndarray, K: np.ndarray) -> c
     return ca.Function("hess_VdotE", [e, t], [ca.hessian(g, e)[0]])
 
 
+def third_tensor(system: TerminalSystem, P: np.ndarray, K: np.ndarray,
+                 W: np.ndarray) -> ca.Function:
+    """``(z, t) -> d^3 g(W z, t) / dz^3`` (``n^2 x n``), for the direction-free bound of §4."""
+    z, t = ca.SX.sym("z", system.nx), ca.SX.sym("t")
+    g = system.closed_loop_terms(ca.mtimes(ca.DM(W), z), t, ca.DM(P).reshape((-1, 1)),
+                                 ca.DM(np.asarray(K, float)).reshape((-1, 1)))
+    return ca.Function("d3_VdotE", [z, t], [ca.jacobian(ca.vec(ca.hessian(g, z)[0]), z)])
+
+
+def tensor_bound(tprog: interval.IntervalProgram, n: int, S: float, t0: float,
+                 t1: float) -> float:
+    """Frobenius norm of the third-derivative tensor enclosed on the cube ``|z_i| <= S`` (which
+    holds the ball of radius ``S``) times the slab: a bound of ``|h'''|`` on every ray (§4)."""
+    (L, U), = tprog([-S * np.ones(n), np.array([t0])], [S * np.ones(n), np.array([t1])])
+    A = np.maximum(np.abs(L), np.abs(U))
+    val = float(np.sqrt(np.sum(A * A)))
+    return val * (1.0 + 1e-12) if np.isfinite(val) else float("inf")
+
+
 def quadratic_bound(hprog: interval.IntervalProgram, W: np.ndarray, t0: float, t1: float,
                     delta: float) -> float:
     """Upper bound ``lambda`` of ``c^T M(t) c / ||c||^2`` over the slab, ``M = W^T H W / 2``
@@ -289,9 +308,10 @@ def _order3(lam: float, C: float, jumps: tuple[float, float], S: float) -> float
 
 
 def _evaluate(prog: interval.IntervalProgram, lam: float, leaf: _Leaf,
-              r_target: float) -> None:
+              r_target: float, tensor: Any = None) -> None:
     """The radius a leaf certifies (docs/sound-region.md §4): order 3 with the quadratic part
-    bounded by ``lam`` and the jumps of ``h''``, or order 2."""
+    bounded by ``lam`` and the jumps of ``h''``, or order 2. ``tensor(S, t0, t1)``, when given,
+    is a direction-free bound of the third derivative on the ball of radius ``S`` (§4)."""
     S = r_target
     best, how = 0.0, "none"
     zero = prog([np.array([0.0]), leaf.lo, np.array([leaf.t0])],
@@ -313,6 +333,8 @@ def _evaluate(prog: interval.IntervalProgram, lam: float, leaf: _Leaf,
                 h = "non-monotone-crossing"
             else:
                 C = max(float(outs[2][1].max()), 0.0)
+                if tensor is not None:
+                    C = min(C, tensor(S, leaf.t0, leaf.t1))
                 s_ok, h = _order3(lam, C, jumps, S), "order-3"
         if s_ok > best:
             best, how = s_ok, h
@@ -403,6 +425,14 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
         hprog = interval.compile_interval(hessian_near_zero(system, P, K))
         lams: dict[tuple[float, float], float] = {}
 
+        tprog = interval.compile_interval(third_tensor(system, P, K, W))
+        tens: dict[tuple[float, float, float], float] = {}
+
+        def tensor(S: float, a: float, b: float) -> float:
+            if (S, a, b) not in tens:
+                tens[(S, a, b)] = tensor_bound(tprog, nx, S, a, b)
+            return tens[(S, a, b)]
+
         def lam_of(lf: _Leaf) -> float:
             key = (lf.t0, lf.t1)
             if key not in lams:
@@ -419,7 +449,7 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
                 for j in range(slabs):
                     leaf = _Leaf(lo, hi, float(edges[j]), float(edges[j + 1]), 0)
                     if time.perf_counter() - tic <= time_budget:
-                        _evaluate(prog, lam_of(leaf), leaf, r_target)
+                        _evaluate(prog, lam_of(leaf), leaf, r_target, tensor)
                         evals += 1
                     else:
                         leaf.how = "not evaluated"   # proves nothing: r = 0
@@ -436,7 +466,7 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
                 break
             _, _, i, leaf = heapq.heappop(heap)
             for child in _split(leaf, i, t_scale):
-                _evaluate(prog, lam_of(child), child, r_target)
+                _evaluate(prog, lam_of(child), child, r_target, tensor)
                 evals += 1
                 heapq.heappush(heap, (child.r, uid, i, child))
                 uid += 1

@@ -133,3 +133,9 @@ def test_auv_leaf_radius_is_not_refuted_by_samples_in_its_directions() -> None:
     E = (W @ (C / np.linalg.norm(C, axis=1)[:, None]).T) * rho
     vals = sysm.vdot_plus_e(E, rng.uniform(3.0, 3.5, 400), P, K)
     assert vals.max() <= 0.0
+
+
+def test_reference_that_is_no_solution_is_inconclusive() -> None:
+    """``F(0, 0, t) != 0`` breaks ``h'(0) = 0`` (docs/sound-region.md §3): never ``holds``."""
+    res = sound_radius(_scalar(2, extra=lambda e: e ** 2 + 0.1), P1, K1, 0.1)
+    assert res["verdict"] == "inconclusive" and "F(0, 0, t)" in res["reason"]
