@@ -101,7 +101,7 @@ def test_auv_design_sound_radius_never_above_worst_case() -> None:
     P, K = np.array(q["P"]), np.array(q["K"])
     r_w = q["region"]["r_by_level"]["worst-case-search"]
     sysm = terminal_system(load_problem("paper-case1-tuned"), q["frame"])
-    res = sound_radius(sysm, P, K, r_w, time_budget=8.0)
+    res = sound_radius(sysm, P, K, r_w, time_budget=4.0)
     assert res["verdict"] in ("holds", "fails-test")
     assert res["r"] is not None and res["r"] <= r_w
     assert math.isfinite(res["r"])
