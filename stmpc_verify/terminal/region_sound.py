@@ -221,7 +221,7 @@ def quadratic_bound(hprog: interval.IntervalProgram, W: np.ndarray, t0: float, t
 
 def quadratic_bound_adaptive(hprog: interval.IntervalProgram, W: np.ndarray, t0: float,
                              t1: float, delta: float, *, rel: float = 0.2,
-                             depth: int = 10) -> float:
+                             depth: int = 6) -> float:
     """:func:`quadratic_bound` on a partition of ``[t0, t1]`` refined until each piece's bound is
     within ``rel`` of its value at the piece's midpoint (docs/sound-region.md §3)."""
     stack = [(t0, t1, 0)]
