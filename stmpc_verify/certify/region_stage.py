@@ -77,6 +77,11 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
                                          if kk in ("r", "max_value", "argmax_t", "starts",
                                                    "seed", "statuses")}
                                      for k, v in reg.worst.items()}}
+    snd = ev.get("sound") or {}
+    if "leaves" in snd or "reason" in snd:   # the ray-wise bound ran (docs/sound-region.md §6)
+        out["sound_ray"] = {k: snd.get(k) for k in ("r", "r_target", "verdict", "leaves",
+                                                     "evals", "orders", "limiting", "stopped",
+                                                     "reason", "time")}
     smp = ev.get("sampled")
     if smp is not None:
         E = np.asarray(smp["e"], float)
