@@ -239,12 +239,13 @@ def quadratic_bound_adaptive(hprog: interval.IntervalProgram, W: np.ndarray, t0:
 
 
 class _Leaf:
-    __slots__ = ("lo", "hi", "t0", "t1", "r", "how", "depth")
+    __slots__ = ("lo", "hi", "t0", "t1", "r", "how", "depth", "hint")
 
     def __init__(self, lo: np.ndarray, hi: np.ndarray, t0: float, t1: float,
                  depth: int) -> None:
         self.lo, self.hi, self.t0, self.t1, self.depth = lo, hi, t0, t1, depth
         self.r, self.how = 0.0, "none"
+        self.hint: int | None = None   # a fabs whose slope sign the leaf does not fix
 
     def __lt__(self, other: _Leaf) -> bool:
         return self.r < other.r
@@ -285,6 +286,8 @@ def _crossing_jumps(prog: interval.IntervalProgram, leaf: _Leaf, S: float, a0: t
             jk = max(0.0, -jl)
         else:
             jk = max(abs(jl), abs(ju))
+            if jk > 0.0:
+                leaf.hint = k
         if jk > 0.0:
             total += jk
             first = min(first, s_lo)
@@ -356,8 +359,40 @@ def _splittable(leaf: _Leaf, fixed: int) -> bool:
     return bool(w.max() > 0.0 or leaf.t1 > leaf.t0)
 
 
-def _split(leaf: _Leaf, fixed: int, t_scale: float) -> tuple[_Leaf, _Leaf]:
-    """Halve the widest of the free ``c`` coordinates and the (scaled) time slab."""
+def _sign_split(f: ca.Function, leaf: _Leaf, fixed: int) -> tuple[int, float] | None:
+    """Coordinate and point that fix the sign of the slope of the hinted ``fabs`` argument
+    (docs/sound-region.md §6): the free coordinate along which the slope at the box centre
+    changes most, cut where the (linearly interpolated) slope vanishes."""
+    k = leaf.hint
+    mid, tm = 0.5 * (leaf.lo + leaf.hi), 0.5 * (leaf.t0 + leaf.t1)
+    best, out = 0.0, None
+    for j in range(mid.size):
+        if j == fixed or leaf.hi[j] <= leaf.lo[j]:
+            continue
+        ends = []
+        for v in (leaf.lo[j], leaf.hi[j]):
+            c = mid.copy()
+            c[j] = v
+            ends.append(float(np.array(f(0.0, c, tm)[5]).ravel()[k]))
+        d = abs(ends[1] - ends[0])
+        if d > best:
+            w = leaf.hi[j] - leaf.lo[j]
+            frac = ends[0] / (ends[0] - ends[1]) if ends[0] != ends[1] else 0.5
+            best, out = d, (j, leaf.lo[j] + w * float(np.clip(frac, 0.1, 0.9)))
+    return out
+
+
+def _split(leaf: _Leaf, fixed: int, t_scale: float,
+           f: ca.Function | None = None) -> tuple[_Leaf, _Leaf]:
+    """Halve the widest of the free ``c`` coordinates and the (scaled) time slab, or, when a
+    damping slope's sign is not fixed on the leaf, cut where it changes sign (§6)."""
+    cut = _sign_split(f, leaf, fixed) if f is not None and leaf.hint is not None else None
+    if cut is not None:
+        j, m = cut
+        hi1, lo2 = leaf.hi.copy(), leaf.lo.copy()
+        hi1[j], lo2[j] = m, m
+        return (_Leaf(leaf.lo, hi1, leaf.t0, leaf.t1, leaf.depth + 1),
+                _Leaf(lo2, leaf.hi, leaf.t0, leaf.t1, leaf.depth + 1))
     w = leaf.hi - leaf.lo
     w[fixed] = -1.0
     j = int(np.argmax(w))
@@ -465,7 +500,7 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
                 out["stopped"] = "the limiting leaf cannot be split further"
                 break
             _, _, i, leaf = heapq.heappop(heap)
-            for child in _split(leaf, i, t_scale):
+            for child in _split(leaf, i, t_scale, prog.f):
                 _evaluate(prog, lam_of(child), child, r_target, tensor)
                 evals += 1
                 heapq.heappush(heap, (child.r, uid, i, child))
