@@ -55,9 +55,11 @@ def frame_constants(problem: Problem, design: Design) -> dict[str, Any]:
 
 def sdp_settings(term: Any) -> dict[str, Any] | None:
     """Which SDP solver solved the terminal LMI, its status and every attempt (the solver
-    fallback of :func:`stmpc_verify.terminal.sdp.solve_common_lyapunov`); None without SDP."""
+    fallback ladder of :func:`stmpc_verify.terminal.sdp.solve_common_lyapunov`: solver,
+    settings rung and scaling); None without SDP."""
     sdp = (getattr(term, "info", None) or {}).get("sdp")
     if not sdp:
         return None
     return {"solved_by": sdp.get("solved_by", sdp.get("solver")), "status": sdp.get("status"),
+            "settings": sdp.get("settings"), "scaling": sdp.get("scaling"),
             "attempts": sdp.get("attempts", [])}

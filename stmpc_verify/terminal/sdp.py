@@ -173,14 +173,28 @@ SOLVER_OPTIONS: dict[str, dict[str, Any]] = {
     "CLARABEL": {"tol_gap_abs": 1e-6, "tol_gap_rel": 1e-6, "tol_feas": 1e-7, "max_iter": 300},
     "SCS": {"eps": 1e-6, "max_iters": 20000},
 }
+#: Second Clarabel rung of the fallback ladder (issue 9 lever 6): a larger static
+#: regularisation of the KKT system and more iterations. On the shipped LMIs it turns the
+#: max-region ``solver_error`` (Case II) and ``optimal_inaccurate`` (Case I) into ``optimal``.
+REGULARISED_OPTIONS: dict[str, Any] = {**SOLVER_OPTIONS["CLARABEL"], "max_iter": 1000,
+                                       "static_regularization_constant": 1e-7}
+#: Solver settings by rung name.
+SETTINGS: dict[tuple[str, str], dict[str, Any]] = {
+    ("CLARABEL", "default"): SOLVER_OPTIONS["CLARABEL"],
+    ("CLARABEL", "regularised"): REGULARISED_OPTIONS,
+    ("SCS", "default"): SOLVER_OPTIONS["SCS"],
+}
+#: Scaling of every rung (module docstring): cost by ``lambda_max(Q)``, inputs by their
+#: margins, states so that the scaled ``Q`` has a unit diagonal.
+SCALING = "cost/lambda_max(Q), inputs/margins, states to unit diag(Q)"
 
 
-def _solve(prob: cp.Problem, solver: str) -> tuple[str, dict]:
+def _solve(prob: cp.Problem, solver: str, settings: str = "default") -> tuple[str, dict]:
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():  # "inaccurate" is recorded in the status instead
             warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=solver, **SOLVER_OPTIONS.get(solver, {}))
+            prob.solve(solver=solver, **SETTINGS.get((solver, settings), {}))
     except (cp.error.SolverError, ArithmeticError, ValueError) as exc:
         return "solver_error", {"message": str(exc), "time": time.perf_counter() - t0}
     stats = prob.solver_stats
@@ -193,48 +207,74 @@ def _solve(prob: cp.Problem, solver: str) -> tuple[str, dict]:
 SOLVERS = ("CLARABEL", "SCS")
 
 
+def ladder(solver: str, fallback: bool = True) -> list[tuple[str, str]]:
+    """The ``(solver, settings)`` rungs tried in order (issue 9 lever 6): the requested
+    solver's rungs first (Clarabel: ``default``, then ``regularised``), then, with
+    ``fallback``, the other solver's."""
+    rungs = [k for k in SETTINGS if k[0] == solver]
+    if fallback:
+        rungs += [k for k in SETTINGS if k[0] != solver]
+    return rungs
+
+
 def solve_common_lyapunov(As: list, Bs: list, Qs: list, R: np.ndarray, u_d: np.ndarray,
                           u_lb: np.ndarray, u_ub: np.ndarray, *, objective: str = "max-region",
                           solver: str = "CLARABEL", decay_max: float = 10.0,
                           decay_steps: int = 8, cost_margin: float = COST_MARGIN,
                           fallback: bool = True) -> SDPResult:
-    """Solve the common-Lyapunov LMI in scaled units with ``solver``; if it fails (a
-    ``solver_error``, a status other than optimal, or an answer that fails the numpy
-    re-check) and ``fallback`` is true, the other solver of :data:`SOLVERS` is tried on the
-    same scaled problem.  ``SDPResult.solver`` names the solver whose answer passed the
-    re-check; ``info["attempts"]`` records every attempt with its status or error.
+    """Solve the common-Lyapunov LMI in scaled units along the rungs of :func:`ladder`.
+
+    The first rung whose status is ``optimal`` and whose answer passes the numpy re-check is
+    used. An ``optimal_inaccurate`` answer that passes the re-check is kept and used only if
+    no later rung of the *same* solver gives ``optimal`` (the other solver is not tried for
+    it). ``SDPResult.solver`` names the solver, ``info["solved_by"]`` / ``info["settings"]`` /
+    ``info["scaling"]`` the rung; ``info["attempts"]`` records every attempt with its status
+    or error.
 
     Raises
     ------
     SolverError
-        Every solver failed (the message lists each attempt).
+        Every rung failed (the message lists each attempt).
     ScenarioError
         Unknown objective/solver, or a feed-forward that touches an input bound.
     """
     if solver not in SOLVERS:
         raise ScenarioError("terminal.sdp_solver", f"unknown solver {solver!r}")
-    order = [solver] + ([s for s in SOLVERS if s != solver] if fallback else [])
     attempts: list[dict[str, Any]] = []
-    for sv in order:
+    kept: SDPResult | None = None
+    for sv, settings in ladder(solver, fallback):
+        if kept is not None and sv != kept.solver:
+            break
         try:
             res = _solve_common_lyapunov(As, Bs, Qs, R, u_d, u_lb, u_ub, objective=objective,
                                          solver=sv, decay_max=decay_max,
-                                         decay_steps=decay_steps, cost_margin=cost_margin)
+                                         decay_steps=decay_steps, cost_margin=cost_margin,
+                                         settings=settings)
         except SolverError as exc:
-            attempts.append({"solver": sv, "ok": False, "error": str(exc)})
+            attempts.append({"solver": sv, "settings": settings, "ok": False,
+                             "error": str(exc)})
             continue
-        attempts.append({"solver": sv, "ok": True, "status": res.status})
-        res.info["attempts"] = attempts
-        res.info["solved_by"] = sv
-        return res
+        attempts.append({"solver": sv, "settings": settings, "ok": True,
+                         "status": res.status})
+        res.info.update(solved_by=sv, settings=settings, scaling=SCALING)
+        if res.status == "optimal":
+            kept = res
+            break
+        if kept is None:
+            kept = res
+    if kept is not None:
+        kept.info["attempts"] = attempts
+        return kept
     raise SolverError(solver.lower(), "all-solvers-failed",
-                      "; ".join(f"{a['solver']}: {a['error']}" for a in attempts))
+                      "; ".join(f"{a['solver']} ({a['settings']}): {a['error']}"
+                                for a in attempts))
 
 
 def _solve_common_lyapunov(As: list, Bs: list, Qs: list, R: np.ndarray, u_d: np.ndarray,
                            u_lb: np.ndarray, u_ub: np.ndarray, *, objective: str = "max-region",
                            solver: str = "CLARABEL", decay_max: float = 10.0,
-                           decay_steps: int = 8, cost_margin: float = COST_MARGIN) -> SDPResult:
+                           decay_steps: int = 8, cost_margin: float = COST_MARGIN,
+                           settings: str = "default") -> SDPResult:
     """Solve the common-Lyapunov LMI (module docstring) with one solver and re-check it.
 
     Parameters
@@ -249,6 +289,8 @@ def _solve_common_lyapunov(As: list, Bs: list, Qs: list, R: np.ndarray, u_d: np.
     solver : {"CLARABEL", "SCS"}
     cost_margin : float
         ``rho`` of :data:`COST_MARGIN`.
+    settings : {"default", "regularised"}
+        Solver settings of :data:`SETTINGS`.
 
     Raises
     ------
@@ -270,12 +312,12 @@ def _solve_common_lyapunov(As: list, Bs: list, Qs: list, R: np.ndarray, u_d: np.
     if objective == "decay":
         lo, hi = 0.0, float(decay_max)
         feas: list[dict] = []
-        st, _ = _solve(sc.problem("feasibility", 0.0, True)[0], solver)
+        st, _ = _solve(sc.problem("feasibility", 0.0, True)[0], solver, settings)
         if st not in _OK:
             raise SolverError(solver.lower(), st, "common-Lyapunov LMI infeasible at decay 0")
         for _ in range(int(decay_steps)):
             mid = 0.5 * (lo + hi)
-            st, _ = _solve(sc.problem("feasibility", mid, True)[0], solver)
+            st, _ = _solve(sc.problem("feasibility", mid, True)[0], solver, settings)
             feas.append({"lam": mid, "status": st})
             if st in _OK:
                 lo = mid
@@ -284,7 +326,7 @@ def _solve_common_lyapunov(As: list, Bs: list, Qs: list, R: np.ndarray, u_d: np.
         lam = 0.9 * lo
         info["decay_bisection"] = feas
     prob, X, Y = sc.problem(objective, lam, True)
-    status, sinfo = _solve(prob, solver)
+    status, sinfo = _solve(prob, solver, settings)
     info.update(sinfo)
     if status not in _OK or X.value is None:
         raise SolverError(solver.lower(), status, f"common-Lyapunov LMI ({objective}) over "

@@ -20,10 +20,10 @@ ARGS = ([A1, A2], [B, B], [np.eye(2)] * 2, np.eye(1), np.zeros((1, 3)), np.array
 def _break(monkeypatch: pytest.MonkeyPatch, broken: str, how: str) -> None:
     real_solve, real_recheck = sdp._solve, sdp.recheck
 
-    def solve(prob, solver):  # noqa: ANN001, ANN202
+    def solve(prob, solver, settings="default"):  # noqa: ANN001, ANN202
         if solver == broken and how == "solver_error":
             return "solver_error", {"message": "injected"}
-        return real_solve(prob, solver)
+        return real_solve(prob, solver, settings)
 
     def recheck(P, K, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
         out = real_recheck(P, K, *a, **k)
@@ -48,7 +48,8 @@ def test_clarabel_failure_falls_back_to_scs(monkeypatch: pytest.MonkeyPatch, how
     _break(monkeypatch, "CLARABEL", how)
     res = sdp.solve_common_lyapunov(*ARGS, objective="min-lambda-max", solver="CLARABEL")
     assert res.solver == "SCS" and res.info["solved_by"] == "SCS"
-    assert [a["solver"] for a in res.info["attempts"]] == ["CLARABEL", "SCS"]
+    assert [(a["solver"], a["settings"]) for a in res.info["attempts"]] == [
+        ("CLARABEL", "default"), ("CLARABEL", "regularised"), ("SCS", "default")]
     assert res.info["attempts"][0]["ok"] is False and res.recheck["ok"]
     # the SCS answer really satisfies every block
     for A in (A1, A2):
@@ -70,7 +71,7 @@ def test_first_solver_ok_is_kept() -> None:
 
 
 def test_every_solver_failing_is_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    def solve(prob, solver):  # noqa: ANN001, ANN202
+    def solve(prob, solver, settings="default"):  # noqa: ANN001, ANN202
         return "solver_error", {"message": "injected"}
 
     monkeypatch.setattr(sdp, "_solve", solve)
