@@ -176,7 +176,16 @@ class TerminalSpec(_Strict):
     r: float | None = Field(None, gt=0)
     alpha: float | None = Field(None, gt=0, lt=1)
     d: float | None = Field(None, gt=0)
-    design: Literal["given", "lqr", "lqr-scheduled", "sdp", "chen-allgower"] = "sdp"
+    design: Literal["given", "lqr", "lqr-scheduled", "sdp", "chen-allgower",
+                    "lognorm-codesign"] = "sdp"
+    codesign_mu: float | None = Field(
+        None, description="lognorm-codesign: target P-log-norm mu of the frame-corrected "
+        "Jacobian samples (docs/metric-codesign.md §2); default from codesign_tradeoff")
+    codesign_tradeoff: float = Field(
+        0.1, ge=0, le=1, description="lognorm-codesign without codesign_mu: mu target = "
+        "mu_min + tradeoff (mu_free - mu_min) (0: smallest mu, 1: the plain SDP's mu)")
+    codesign_samples: int = Field(200, ge=1, description="lognorm-codesign: seeded Jacobian "
+                                  "samples of the operating set in the log-norm LMIs")
     kappa_shift: float | None = Field(None, gt=0, description="chen-allgower: the shift k of "
                                       "(A_K + k I)^T P + P (A_K + k I) = -(Q + K^T R K); "
                                       "default half of -max Re lambda(A_K)")
@@ -212,8 +221,9 @@ class TerminalSpec(_Strict):
         if not 0 < self.alpha < 1:  # type: ignore[operator]
             raise ValueError(f"alpha = d / r = {self.alpha:.6g} must lie in (0, 1)")
         if self.box_vertices:
-            if self.design != "sdp":
-                raise ValueError("box_vertices applies to design = 'sdp' only")
+            if self.design not in ("sdp", "lognorm-codesign"):
+                raise ValueError("box_vertices applies to design = 'sdp' or "
+                                 "'lognorm-codesign' only")
             if self.box_halfwidth is None:
                 raise ValueError("box_vertices = true needs box_halfwidth")
         if self.box_halfwidth is not None and any(h <= 0 for h in self.box_halfwidth):

@@ -197,6 +197,13 @@ def _solve(prob: cp.Problem, solver: str, settings: str = "default") -> tuple[st
             prob.solve(solver=solver, **SETTINGS.get((solver, settings), {}))
     except (cp.error.SolverError, ArithmeticError, ValueError) as exc:
         return "solver_error", {"message": str(exc), "time": time.perf_counter() - t0}
+    except BaseException as exc:
+        # Clarabel's Rust core can panic (pyo3 ``PanicException``, a BaseException, e.g.
+        # "Eigval error" in the PSD cone step): a solver failure, never a crash.
+        if type(exc).__name__ != "PanicException":
+            raise
+        return "solver_error", {"message": f"solver panic: {exc}",
+                                "time": time.perf_counter() - t0}
     stats = prob.solver_stats
     info = {"time": time.perf_counter() - t0, "iterations": getattr(stats, "num_iters", None),
             "solve_time": getattr(stats, "solve_time", None)}

@@ -7,15 +7,24 @@ import pytest
 
 from stmpc_verify.problem import build
 from stmpc_verify.scenario import builtin_scenarios, load_scenario
-from stmpc_verify.terminal import linearizations, terminal_system
-from stmpc_verify.terminal import sdp
+from stmpc_verify.terminal import linearizations, sdp, terminal_system
 
-SDP_SCENARIOS = sorted(n for n in builtin_scenarios()
-                       if load_scenario(n).terminal.design == "sdp")
+
+def _lmi_key(name: str) -> str:
+    """Scenarios with the same LMI data (path, weights, horizon, inputs, terminal
+    settings) solve the same SDP: one test each."""
+    d = load_scenario(name).model_dump()
+    return repr([d[k] for k in ("model", "trajectory", "weights", "horizon", "inputs",
+                                "terminal", "simulation")])
+
+
+_ALL_SDP = sorted(n for n in builtin_scenarios() if load_scenario(n).terminal.design == "sdp")
+SDP_SCENARIOS = sorted({_lmi_key(n): n for n in reversed(_ALL_SDP)}.values())
 
 
 def test_the_shipped_sdp_scenarios_are_found() -> None:
     assert {"paper-case1-computed", "paper-case2-computed"} <= set(SDP_SCENARIOS)
+    assert len(_ALL_SDP) >= 4
 
 
 @pytest.mark.parametrize("name", SDP_SCENARIOS)
