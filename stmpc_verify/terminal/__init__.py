@@ -191,7 +191,9 @@ def compute_terminal(problem: Problem) -> TerminalResult:
         label = "LQR schedule (mean gain, mean Riccati P)"
         timings["lqr"] = time.perf_counter() - tic
     elif ts.design == "lognorm-codesign":
-        P, K, label = _codesign(problem, system, info, timings)
+        from .metric import design_codesign
+
+        P, K, label = design_codesign(problem, system, info, timings)
     else:  # sdp
         tref = system.times(n_ref)
         points = None
@@ -230,52 +232,6 @@ def compute_terminal(problem: Problem) -> TerminalResult:
     return TerminalResult(P=P, K=K, frame=frame, method=ts.design, label=label, r=r,
                           r_level=level, region=region, info=info, timings=timings,
                           usable=r > 0)
-
-
-def _codesign(problem: Problem, system: TerminalSystem, info: dict[str, Any],
-              timings: dict[str, float]) -> tuple[np.ndarray, np.ndarray, str]:
-    """``terminal.design = "lognorm-codesign"`` (docs/metric-codesign.md §2-§3)."""
-    from .metric import codesign_metric, jacobian_samples
-
-    sc = problem.scenario
-    ts = sc.terminal
-    tic = time.perf_counter()
-    tref = system.times(ts.reference_samples)
-    points = None
-    if ts.box_vertices:
-        points, info["box_vertices"] = box_vertices(system, np.asarray(ts.box_halfwidth))
-    As, Bs, Qs = linearizations(system, tref, points)
-    seed = int(np.random.SeedSequence([int(sc.seed), _CODESIGN_ENTROPY]).generate_state(1)[0])
-    Js = jacobian_samples(problem, system.frame, ts.codesign_samples, seed)
-    timings["linearize"] = time.perf_counter() - tic
-    tic = time.perf_counter()
-    res = codesign_metric(As, Bs, Qs, system.R, system.u_d_at(system.times(2001)),
-                          system.u_lb, system.u_ub, Js, mu=ts.codesign_mu,
-                          tradeoff=ts.codesign_tradeoff, objective=ts.objective,
-                          solver=ts.sdp_solver)
-    timings["sdp"] = time.perf_counter() - tic
-    info["sdp"] = {"status": res.status, "solver": res.solver, "objective": ts.objective,
-                   "recheck": res.recheck, **res.info}
-    info["codesign"] = {"mu_target": res.mu_target, "mu_min": res.mu_min,
-                        "mu_free": res.mu_free, "mu_designed": res.mu_designed,
-                        "tradeoff": ts.codesign_tradeoff, "samples": ts.codesign_samples,
-                        "seed": seed, "note": "sampled mu_P on the design samples: a target "
-                        "only; the certificate's mu is the sound bound (lipschitz.mu)"}
-    As2, Bs2, Qs2 = linearizations(system, system.times(4 * ts.reference_samples), points)
-    dense = recheck(res.P, res.K, As2, Bs2, Qs2, system.R)
-    info["sdp"]["recheck_dense"] = dense
-    if not dense["ok"]:
-        raise SolverError(res.solver.lower(), "recheck-failed",
-                          "the linearised decrease fails between the SDP samples "
-                          f"(max block eigenvalue {dense['max_block_eig']:.3g}); raise "
-                          "terminal.reference_samples")
-    label = (f"SDP co-designed metric (log-norm target {res.mu_target:.4g}, "
-             f"{ts.objective}, {res.solver})")
-    return res.P, res.K, label
-
-
-#: Extra entropy word of the co-design's Jacobian samples (independent of other draws).
-_CODESIGN_ENTROPY = 0xC0DE
 
 
 #: Most box coordinates whose vertices the SDP covers (2**k linearisations per time sample).

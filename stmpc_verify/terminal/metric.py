@@ -19,6 +19,7 @@ computed by the sound branch and bound in the designed ``P`` (``lipschitz.mu``).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -307,3 +308,53 @@ def codesign_metric(As: list, Bs: list, Qs: list, R: np.ndarray, u_d: np.ndarray
     info.update(solved_by=sv, settings=settings)
     return CodesignResult(P=P, K=K, mu_target=mu_t, mu_min=mu_min, mu_free=mu_free,
                           mu_designed=mu_d, status=st, solver=sv, recheck=chk, info=info)
+
+
+def design_codesign(problem: Problem, system: Any, info: dict[str, Any],
+                    timings: dict[str, float]) -> tuple[np.ndarray, np.ndarray, str]:
+    """``terminal.design = "lognorm-codesign"`` (docs/metric-codesign.md §2-§3): the
+    co-designed ``P``, ``K`` and label, with the record in ``info`` (``sdp``, ``codesign``)
+    and the times in ``timings``; the dense re-check between the reference samples as for
+    ``design = "sdp"``."""
+    from . import box_vertices
+    from .linearize import linearizations
+
+    sc = problem.scenario
+    ts = sc.terminal
+    tic = time.perf_counter()
+    tref = system.times(ts.reference_samples)
+    points = None
+    if ts.box_vertices:
+        points, info["box_vertices"] = box_vertices(system, np.asarray(ts.box_halfwidth))
+    As, Bs, Qs = linearizations(system, tref, points)
+    seed = int(np.random.SeedSequence([int(sc.seed), _CODESIGN_ENTROPY]).generate_state(1)[0])
+    Js = jacobian_samples(problem, system.frame, ts.codesign_samples, seed)
+    timings["linearize"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    res = codesign_metric(As, Bs, Qs, system.R, system.u_d_at(system.times(2001)),
+                          system.u_lb, system.u_ub, Js, mu=ts.codesign_mu,
+                          tradeoff=ts.codesign_tradeoff, objective=ts.objective,
+                          solver=ts.sdp_solver)
+    timings["sdp"] = time.perf_counter() - tic
+    info["sdp"] = {"status": res.status, "solver": res.solver, "objective": ts.objective,
+                   "recheck": res.recheck, **res.info}
+    info["codesign"] = {"mu_target": res.mu_target, "mu_min": res.mu_min,
+                        "mu_free": res.mu_free, "mu_designed": res.mu_designed,
+                        "tradeoff": ts.codesign_tradeoff, "samples": ts.codesign_samples,
+                        "seed": seed, "note": "sampled mu_P on the design samples: a target "
+                        "only; the certificate's mu is the sound bound (lipschitz.mu)"}
+    As2, Bs2, Qs2 = linearizations(system, system.times(4 * ts.reference_samples), points)
+    dense = recheck(res.P, res.K, As2, Bs2, Qs2, system.R)
+    info["sdp"]["recheck_dense"] = dense
+    if not dense["ok"]:
+        raise SolverError(res.solver.lower(), "recheck-failed",
+                          "the linearised decrease fails between the SDP samples "
+                          f"(max block eigenvalue {dense['max_block_eig']:.3g}); raise "
+                          "terminal.reference_samples")
+    label = (f"SDP co-designed metric (log-norm target {res.mu_target:.4g}, "
+             f"{ts.objective}, {res.solver})")
+    return res.P, res.K, label
+
+
+#: Extra entropy word of the co-design's Jacobian samples (independent of other draws).
+_CODESIGN_ENTROPY = 0xC0DE
