@@ -104,3 +104,19 @@ def test_pool_cutting_planes_cover_the_pool() -> None:
     res = mt.codesign_metric(*ORACLE, mu=-0.2, pool=A2[None])
     assert res.info["mu_pool"] <= -0.2 + mt._tol(-0.2)
     assert res.info["n_jacobians_final"] == 2
+
+
+def test_design_codesign_from_the_scenario() -> None:
+    """``terminal.design = "lognorm-codesign"`` from a scenario: the record names the
+    target, the seed of the samples and the solver rung; the dense re-check holds."""
+    sc = load_scenario("paper-case1-reach").with_updates({
+        "terminal.design": "lognorm-codesign", "terminal.reference_samples": 24,
+        "terminal.codesign_samples": 30, "terminal.codesign_tradeoff": 0.2})
+    pb = build(sc)
+    info: dict = {}
+    P, K, label = mt.design_codesign(pb, terminal_system(pb, "reference"), info, {})
+    cd = info["codesign"]
+    assert cd["mu_min"] <= cd["mu_designed"] <= cd["mu_target"] + mt._tol(cd["mu_target"])
+    assert cd["mu_target"] == pytest.approx(cd["mu_min"] + 0.2 * (cd["mu_free"] - cd["mu_min"]))
+    assert info["sdp"]["recheck_dense"]["ok"] and info["sdp"]["solved_by"] == "CLARABEL"
+    assert "co-designed" in label and np.linalg.eigvalsh(P).min() > 0
