@@ -138,7 +138,7 @@ def test_sdp_over_box_vertices_decreases_at_every_vertex() -> None:
 @pytest.mark.parametrize("updates, match", [
     ({"terminal.box_vertices": True}, "box_vertices = true needs box_halfwidth"),
     ({"terminal.box_vertices": True, "terminal.design": "lqr",
-      "terminal.box_halfwidth": [0.1] * 6}, "applies to design = 'sdp' only"),
+      "terminal.box_halfwidth": [0.1] * 6}, "applies to design = 'sdp' or"),
     ({"terminal.box_halfwidth": [0.1] * 5}, r"terminal\.box_halfwidth: has 5 entries"),
 ])
 def test_box_vertices_bad_input(updates: dict, match: str) -> None:
