@@ -181,11 +181,14 @@ class TerminalSpec(_Strict):
     codesign_mu: float | None = Field(
         None, description="lognorm-codesign: target P-log-norm mu of the frame-corrected "
         "Jacobian samples (docs/metric-codesign.md §2); default from codesign_tradeoff")
-    codesign_tradeoff: float = Field(
-        0.1, ge=0, le=1, description="lognorm-codesign without codesign_mu: mu target = "
-        "mu_min + tradeoff (mu_free - mu_min) (0: smallest mu, 1: the plain SDP's mu)")
-    codesign_samples: int = Field(200, ge=1, description="lognorm-codesign: seeded Jacobian "
-                                  "samples of the operating set in the log-norm LMIs")
+    # None = default (0.1 / 200), so that scenarios without the co-design keep their hash
+    codesign_tradeoff: float | None = Field(
+        None, ge=0, le=1, description="lognorm-codesign without codesign_mu: mu target = "
+        "mu_min + tradeoff (mu_free - mu_min) (0: smallest mu, 1: the plain SDP's mu; "
+        "default 0.1)")
+    codesign_samples: int | None = Field(None, ge=1, description="lognorm-codesign: seeded "
+                                         "Jacobian samples of the operating set in the "
+                                         "log-norm LMIs (default 200)")
     kappa_shift: float | None = Field(None, gt=0, description="chen-allgower: the shift k of "
                                       "(A_K + k I)^T P + P (A_K + k I) = -(Q + K^T R K); "
                                       "default half of -max Re lambda(A_K)")

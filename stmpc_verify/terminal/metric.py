@@ -34,6 +34,8 @@ from .sdp import _OK, COST_MARGIN, EPS, SCALING, _Scaled, _solve, input_margins,
 #: Geometric bisection steps on ``mu - a`` and the relative stop tolerance.
 BISECTION_STEPS = 14
 BISECTION_RTOL = 0.02
+#: Defaults of ``terminal.codesign_tradeoff`` and ``terminal.codesign_samples``.
+DEFAULT_TRADEOFF, DEFAULT_SAMPLES = 0.1, 200
 #: Re-solves at a lowered target when the region solve overshoots ``mu`` (solver tolerance).
 TIGHTEN_STEPS = 3
 #: Cutting-plane rounds per solve and pool samples added per round.
@@ -328,19 +330,21 @@ def design_codesign(problem: Problem, system: Any, info: dict[str, Any],
         points, info["box_vertices"] = box_vertices(system, np.asarray(ts.box_halfwidth))
     As, Bs, Qs = linearizations(system, tref, points)
     seed = int(np.random.SeedSequence([int(sc.seed), _CODESIGN_ENTROPY]).generate_state(1)[0])
-    Js = jacobian_samples(problem, system.frame, ts.codesign_samples, seed)
+    tradeoff = DEFAULT_TRADEOFF if ts.codesign_tradeoff is None else ts.codesign_tradeoff
+    n_samples = DEFAULT_SAMPLES if ts.codesign_samples is None else ts.codesign_samples
+    Js = jacobian_samples(problem, system.frame, n_samples, seed)
     timings["linearize"] = time.perf_counter() - tic
     tic = time.perf_counter()
     res = codesign_metric(As, Bs, Qs, system.R, system.u_d_at(system.times(2001)),
                           system.u_lb, system.u_ub, Js, mu=ts.codesign_mu,
-                          tradeoff=ts.codesign_tradeoff, objective=ts.objective,
+                          tradeoff=tradeoff, objective=ts.objective,
                           solver=ts.sdp_solver)
     timings["sdp"] = time.perf_counter() - tic
     info["sdp"] = {"status": res.status, "solver": res.solver, "objective": ts.objective,
                    "recheck": res.recheck, **res.info}
     info["codesign"] = {"mu_target": res.mu_target, "mu_min": res.mu_min,
                         "mu_free": res.mu_free, "mu_designed": res.mu_designed,
-                        "tradeoff": ts.codesign_tradeoff, "samples": ts.codesign_samples,
+                        "tradeoff": tradeoff, "samples": n_samples,
                         "seed": seed, "note": "sampled mu_P on the design samples: a target "
                         "only; the certificate's mu is the sound bound (lipschitz.mu)"}
     As2, Bs2, Qs2 = linearizations(system, system.times(4 * ts.reference_samples), points)
