@@ -14,6 +14,9 @@ Design methods (``terminal.design``):
   ``(t_i, K_i)`` is kept in ``info["schedule"]``.
 * ``"sdp"``: the common-Lyapunov LMI of :mod:`~stmpc_verify.terminal.sdp` over
   ``terminal.reference_samples`` linearisations on ``[0, duration + T]``.
+* ``"lognorm-codesign"``: the same LMIs plus the log-norm LMIs of
+  :mod:`~stmpc_verify.terminal.metric` at ``terminal.codesign_samples`` seeded Jacobian
+  samples of the operating set (docs/metric-codesign.md): a metric with a small log-norm.
 
 For the computed designs ``r`` is the largest radius of :func:`terminal_region` at the best
 available evidence level: ``sound`` when the interval-Hessian test certified a radius, else
@@ -187,6 +190,10 @@ def compute_terminal(problem: Problem) -> TerminalResult:
         info["lqr"] = {"point": "mean of the schedule", "cost_margin": COST_MARGIN}
         label = "LQR schedule (mean gain, mean Riccati P)"
         timings["lqr"] = time.perf_counter() - tic
+    elif ts.design == "lognorm-codesign":
+        from .metric import design_codesign
+
+        P, K, label = design_codesign(problem, system, info, timings)
     else:  # sdp
         tref = system.times(n_ref)
         points = None
