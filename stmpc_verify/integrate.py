@@ -9,6 +9,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import casadi as ca
+import numpy as np
 
 from .models import Model
 
@@ -60,3 +61,57 @@ def one_vector(f: ca.Function) -> ca.Function:
         args.append(z[k:k + f.size1_in(i)])
         k += f.size1_in(i)
     return ca.Function(f"{f.name()}_z", [z], [f(*args)[0] if f.n_out() > 1 else f(*args)])
+
+
+class HeldSteps:
+    """``k`` plant steps in one CasADi call, the input held over all of them.
+
+    The closed loop (:func:`stmpc_verify.simulate.simulate`) holds an input over several plant
+    steps whenever the controller does not need the state in between (a held terminal-law
+    input, an open-loop input over its control period). Calling the one-step function ``k``
+    times costs ``k`` numpy<->CasADi round trips (~20 us each, far more than the RK4 itself);
+    ``F.mapaccum(k)`` evaluates the *same* one-step function ``k`` times inside one call, so
+    the states are bitwise those of ``k`` single calls (tests/test_integrate.py).
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``F(x, u, w) -> x+`` (e.g. :attr:`stmpc_verify.problem.Problem.plant_step`).
+    """
+
+    def __init__(self, step: ca.Function) -> None:
+        self.step = step
+        self.nx, self.nu, self.nw = (step.size1_in(i) for i in range(3))
+        self._fns: dict[int, ca.Function] = {}
+
+    def function(self, k: int) -> ca.Function:
+        """``G_k([x; u; w_0; ...; w_{k-1}]) -> [x_1 ... x_k]`` (``nx x k``), built once per k."""
+        fn = self._fns.get(k)
+        if fn is None:
+            nx, nu, nw = self.nx, self.nu, self.nw
+            z = ca.MX.sym("z", nx + nu + nw * k)
+            acc = self.step.mapaccum(f"{self.step.name()}_acc{k}", k)
+            xs = acc(z[:nx], ca.repmat(z[nx:nx + nu], 1, k), ca.reshape(z[nx + nu:], nw, k))
+            fn = self._fns[k] = ca.Function(f"{self.step.name()}_held{k}", [z], [xs])
+        return fn
+
+    def run(self, x: np.ndarray, u: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """States after each of the ``k = len(W)`` steps from ``x`` under ``u``, as ``(k, nx)``.
+
+        Parameters
+        ----------
+        x : (nx,) ndarray
+            State at the start.
+        u : (nu,) ndarray
+            Input held over the ``k`` steps.
+        W : (k, nw) ndarray
+            Disturbance of each step (zeros for the nominal model).
+
+        Returns
+        -------
+        ndarray
+            Row ``i`` is the state after step ``i + 1``.
+        """
+        W = np.asarray(W, float).reshape(-1, self.nw)
+        z = np.concatenate([np.asarray(x, float).ravel(), np.asarray(u, float).ravel(), W.ravel()])
+        return np.asarray(self.function(W.shape[0])(z)).T

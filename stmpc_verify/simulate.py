@@ -47,8 +47,9 @@ Non-finite numbers (``delta_min = inf`` when ``eta = 0``) are written as ``null`
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -56,7 +57,6 @@ import numpy as np
 from .controllers import CONTROLLERS, RunContext, make_controller
 from .design import Design
 from .errors import ScenarioError, SolverError
-from .integrate import one_vector
 from .io import to_jsonable
 from .ocp import BACKENDS
 from .problem import Problem
@@ -75,6 +75,13 @@ class SimResult:
     log: SimLog
     summary: dict[str, Any]
     design: Design
+    #: Wall seconds of this run by component (not part of the summary; benchmarks/closed_loop.py):
+    #: ``setup`` (options, reference, disturbance, controller), ``plant`` (plant integration),
+    #: ``solver`` (OCP solves, the log's ``solve_time``), ``prediction`` (the nominal
+    #: ``x_hat`` / ``z``), ``controller`` (the rest of the controllers: trigger rule, terminal
+    #: law, logging, re-check of each solution, OCP lookup), ``loop`` (the plant loop),
+    #: ``post`` (errors, ``V``, summary), ``total``.
+    timing: dict[str, float] = field(default_factory=dict)
 
 
 def check_options(problem: Problem, controller: str, duration: float | None,
@@ -104,7 +111,7 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
              duration: float | None = None, eta: float | None = None, seed: int | None = None,
              backend: str | None = None, progress: ProgressFn | None = None,
              x0: np.ndarray | None = None, disturbance: Callable[[np.ndarray], Any] | None = None,
-             trace: list | None = None) -> SimResult:
+             trace: list | None = None, blocks: bool = True) -> SimResult:
     """Run one closed loop and return its log and summary.
 
     Parameters
@@ -133,6 +140,10 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     trace : list, optional
         Inspection hook: the controller appends its solves and sampling decisions
         (:class:`stmpc_verify.controllers.RunContext`); the run itself is unchanged.
+    blocks : bool
+        Integrate the plant over the steps on which the controller holds its input in one
+        call (:meth:`stmpc_verify.controllers.Controller.act_block`); ``False`` runs one plant
+        step per call (the reference path; the log is bitwise the same).
 
     Returns
     -------
@@ -146,6 +157,7 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     SolverError
         If the plant state leaves the finite numbers.
     """
+    t_start = time.perf_counter()
     dur, eta_, seed_, be = check_options(problem, controller, duration, eta, seed, backend)
     design = design.with_eta(eta_)
     sc = problem.scenario
@@ -171,26 +183,48 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     ctx = RunContext(problem=problem, design=design, log=log, h=h, m=m, s=s, n=n, backend=be,
                      soft_fallback=bool(sc.solver.soft), trace=trace)
     ctrl = make_controller(controller, ctx)
-    plant = one_vector(problem.plant_step)  # one numpy<->DM conversion per step, not three
+    t_loop0 = time.perf_counter()
+    held = ctx.held  # the plant's RK4, k held-input steps per call (bitwise k single steps)
     x = np.array(problem.x0 if x0 is None else x0, float).ravel()
     if x.shape != (nx,) or not np.all(np.isfinite(x)):
         raise ScenarioError("x0", f"must be {nx} finite numbers")
-    for j in range(n):
+    t_plant = t_ctrl = 0.0
+    t_loop = time.perf_counter()
+    j = 0
+    while j < n:
         log.x[j] = x
-        u = np.asarray(ctrl.act(j, x), float)
-        log.u[j] = u
-        x = np.asarray(plant(np.concatenate([x, u, log.w[j]]))).ravel()
-        if not np.all(np.isfinite(x)):
-            raise SolverError("plant", "non-finite state", f"at t = {ts[j + 1]:.3f} s "
+        t0 = time.perf_counter()
+        u, k = ctrl.act_block(j, x, (n - j) if blocks else 1)
+        t1 = time.perf_counter()
+        log.u[j:j + k] = u
+        X = held.run(x, u, log.w[j:j + k])
+        t_plant += time.perf_counter() - t1
+        t_ctrl += t1 - t0
+        bad = ~np.all(np.isfinite(X), axis=1)
+        if bad.any():
+            jb = j + int(np.argmax(bad))
+            raise SolverError("plant", "non-finite state", f"at t = {ts[jb + 1]:.3f} s "
                               f"with controller {controller!r}")
+        log.x[j + 1:j + k] = X[:-1]
+        x = X[-1]
         if progress is not None:
-            progress(j + 1, n)
+            for i in range(j + 1, j + k + 1):
+                progress(i, n)
+        j += k
+    t_loop = time.perf_counter() - t_loop
+    t0 = time.perf_counter()
     log.x[n] = x
     log.x_e[:] = problem.errors.error(log.x.T, log.x_d.T).T
     log.V[:] = v_values(problem, design, log.x_e, log.x_d)
     summary = summarize(log, problem, design, controller, ctrl.stats, seed=seed_, eta=eta_,
                         backend=be)
-    return SimResult(log=log, summary=summary, design=design)
+    solver = float(np.nansum(log.solve_time[log.trigger]))
+    timing = {"setup": t_loop0 - t_start, "plant": t_plant, "solver": solver,
+              "prediction": ctx.prediction_time,
+              "controller": t_ctrl - solver - ctx.prediction_time,
+              "loop": t_loop, "post": time.perf_counter() - t0}
+    timing["total"] = time.perf_counter() - t_start
+    return SimResult(log=log, summary=summary, design=design, timing=timing)
 
 
 def v_values(problem: Problem, design: Design, x_e: np.ndarray, x_d: np.ndarray) -> np.ndarray:

@@ -1,10 +1,14 @@
 """What every closed-loop controller shares: the run context, the solve-with-fallback policy
 and the terminal law.
 
-A controller is called once per plant step by :func:`stmpc_verify.simulate.simulate` with
-``act(j, x)`` and returns the input held on ``[t_j, t_j + h)``. It may use the plant state
-``x`` only at the instants it marks as samples in the log (``log.sample[j] = True``): that is
-the information pattern of a sampled / self-triggered loop.
+A controller is called by :func:`stmpc_verify.simulate.simulate` with ``act_block(j, x,
+limit)`` and returns the input held on ``[t_j, t_j + k h)`` and the number ``k`` of plant steps
+(``1 <= k <= limit``) over which neither the input changes nor the controller needs the state:
+the simulator integrates those ``k`` steps in one call (:class:`stmpc_verify.integrate.HeldSteps`).
+``act(j, x)`` is the one-step form (``k = 1``); ``act_block(j, x, 1)`` is exactly it, and a run
+with blocks gives the same log bit for bit as a run of single steps (tests/test_simulate_blocks.py).
+A controller may use the plant state ``x`` only at the instants it marks as samples in the log
+(``log.sample[j] = True``): that is the information pattern of a sampled / self-triggered loop.
 
 **Failed-solve policy** (:meth:`Controller.solve`, same for every controller):
 
@@ -34,13 +38,16 @@ in the summary's ``backend_fallbacks``.
 
 from __future__ import annotations
 
+import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from ..design import Design
-from ..integrate import one_vector
+from ..integrate import HeldSteps
 from ..ocp import OCP, OCPSolution, get_ocp
 from ..problem import Problem
 from ..simlog import MODE_TERMINAL, SimLog
@@ -87,7 +94,9 @@ class RunContext:
     #: decision (read by :mod:`stmpc_verify.evidence`; it never changes what they do).
     trace: list | None = None
     _ocps: dict[bool, OCP] = field(default_factory=dict, repr=False)
-    _nominal: Any = field(default=None, repr=False)
+    _frames: Any = field(default=None, repr=False)
+    #: Wall seconds spent in the nominal prediction (``x_hat``, ``z``) of this run.
+    prediction_time: float = 0.0
 
     def ocp(self, soft: bool) -> OCP:
         if soft not in self._ocps:
@@ -97,16 +106,58 @@ class RunContext:
     def time(self, j: int) -> float:
         return j * self.h
 
-    def nominal_step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """One plant step of the *nominal* model (``w = 0``) with the plant's RK4 (docs/math.md §8:
-        the same integrator for the plant and for the prediction ``x_hat``)."""
-        if self._nominal is None:
-            self._nominal = one_vector(self.problem.plant_step)
-        return np.asarray(self._nominal(np.concatenate([x, u, self._w0]))).ravel()
-
     @property
-    def _w0(self) -> np.ndarray:
-        return np.zeros(self.problem.model.nw)
+    def held(self) -> HeldSteps:
+        """The plant's one-step RK4 as :class:`~stmpc_verify.integrate.HeldSteps`, built once
+        per problem (kept in the problem's own cache, keyed by the plant step)."""
+        key = ("held_steps", float(self.h))
+        hit = self.problem._cache.get(key)
+        if hit is None:
+            hit = self.problem._cache[key] = HeldSteps(self.problem.plant_step)
+        return hit
+
+    def nominal_step(self, x: np.ndarray, u: np.ndarray, k: int = 1) -> np.ndarray:
+        """``k`` plant steps of the *nominal* model (``w = 0``) with the plant's RK4 under the
+        held input ``u`` (docs/math.md §8: the same integrator for the plant and for the
+        prediction ``x_hat``); returns the state after the ``k``-th step."""
+        t0 = time.perf_counter()
+        out = self.held.run(x, u, np.zeros((k, self.problem.model.nw)))[-1]
+        self.prediction_time += time.perf_counter() - t0
+        return out
+
+    # -- the design's maps at the log rows (T(x_d(t_j)) computed once per run) ------------------
+    def frame_at(self, j: int) -> np.ndarray | None:
+        """``T(x_d(t_j))`` of the design's frame (``None`` for ``inertial``), all rows of the
+        run evaluated at once by one mapped CasADi call of the frame's own ``T(x_d)``
+        (:meth:`stmpc_verify.error.ErrorFrame.matrix_sx`), bitwise the per-row matrices."""
+        fr = self.problem.frame(self.design.frame)
+        if fr.inertial:
+            return None
+        if self._frames is None:
+            key = ("frame_matrix_fn", self.design.frame)
+            fn = self.problem._cache.get(key)
+            if fn is None:
+                xd = ca.SX.sym("x_d", self.problem.model.nx)
+                fn = self.problem._cache[key] = ca.Function("frame_matrix", [xd],
+                                                            [fr.matrix_sx(xd)])
+            nx, rows = self.problem.model.nx, self.log.x_d.shape[0]
+            flat = np.asarray(fn.map(rows)(self.log.x_d.T))  # (nx, nx * rows), column-major
+            self._frames = np.ascontiguousarray(flat.reshape(nx, rows, nx).transpose(1, 0, 2))
+        return self._frames[j]
+
+    def to_frame(self, j: int, x_e: np.ndarray) -> np.ndarray:
+        """``e = T(x_d(t_j)) x_e`` (:meth:`stmpc_verify.design.Design.to_frame` at row ``j``)."""
+        T = self.frame_at(j)
+        return np.asarray(x_e, float) if T is None else T @ np.asarray(x_e, float)
+
+    def norm_P(self, j: int, x_e: np.ndarray) -> float:
+        """``||T(x_d(t_j)) x_e||_P`` (:meth:`stmpc_verify.design.Design.norm_P` at row ``j``)."""
+        e = self.to_frame(j, x_e)
+        return math.sqrt(max(float(e @ self.design.P @ e), 0.0))
+
+    def kappa(self, j: int, x_e: np.ndarray) -> np.ndarray:
+        """``-K T(x_d(t_j)) x_e`` (:meth:`stmpc_verify.design.Design.kappa` at row ``j``)."""
+        return -self.design.K @ self.to_frame(j, x_e)
 
 
 @dataclass
@@ -158,8 +209,7 @@ class Controller:
         ``||x_e||_P <= r`` (dual mode, docs/math.md §8). Returns ``True`` on switching."""
         ctx, pb = self.ctx, self.ctx.problem
         self.mark_sample(j)
-        xd = ctx.log.x_d[j]
-        nrm = ctx.design.norm_P(pb, pb.errors.error(x, xd), xd)
+        nrm = ctx.norm_P(j, pb.errors.error(x, ctx.log.x_d[j]))
         if self.dual_mode and enters_terminal_set(nrm, ctx.design.r):
             self.terminal = True
             self.j_switch = j
@@ -179,9 +229,39 @@ class Controller:
         assert self.u_hold is not None
         return self.u_hold
 
+    def terminal_hold(self, j: int, limit: int) -> int:
+        """Dual mode after :meth:`terminal_act` at ``j``: the held terminal input lasts to the
+        next control instant after the switch; logs ``mode = 1`` on the held rows."""
+        assert self.j_switch is not None
+        m = self.ctx.m
+        k = min(m - (j - self.j_switch) % m, limit)
+        self.ctx.log.mode[j + 1:j + k] = MODE_TERMINAL
+        return k
+
     # -- to implement ---------------------------------------------------------------------
     def act(self, j: int, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def act_block(self, j: int, x: np.ndarray, limit: int) -> tuple[np.ndarray, int]:
+        """The input at plant step ``j`` and the number of plant steps ``k`` (``1 <= k <=
+        limit``) it is held for without the controller needing the state (module docstring).
+
+        Parameters
+        ----------
+        j : int
+            Plant step.
+        x : ndarray
+            Plant state at ``t_j`` (used only at samples).
+        limit : int
+            Largest ``k`` the caller accepts (the steps left in the run, or 1).
+
+        Returns
+        -------
+        tuple of (ndarray, int)
+            The input and ``k``; the controller has done (logged, predicted) everything the
+            ``k`` single calls of :meth:`act` would have done. Default: ``(act(j, x), 1)``.
+        """
+        return np.asarray(self.act(j, x), float), 1
 
     # -- helpers ----------------------------------------------------------------------------
     def mark_sample(self, j: int) -> None:
@@ -192,7 +272,7 @@ class Controller:
         ctx, pb = self.ctx, self.ctx.problem
         xd, ud = ctx.log.x_d[j], ctx.log.u_d[j]
         xe = pb.errors.error(x, xd)
-        return terminal_input(ud, ctx.design.kappa(pb, xe, xd), pb.model.u_lb, pb.model.u_ub)
+        return terminal_input(ud, ctx.kappa(j, xe), pb.model.u_lb, pb.model.u_ub)
 
     def solve(self, j: int, x: np.ndarray) -> OCPSolution | None:
         """Solve at plant step ``j`` from state ``x`` with the failed-solve policy of the module

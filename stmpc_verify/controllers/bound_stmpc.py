@@ -60,3 +60,20 @@ class BoundSTMPC(Controller):
         u = self.plan.input(ctx, j)
         assert u is not None
         return u
+
+    def act_block(self, j: int, x: np.ndarray, limit: int) -> tuple[np.ndarray, int]:
+        """:meth:`act` at ``j``, held to the next trigger or the end of the open-loop input's
+        control period."""
+        u = np.asarray(self.act(j, x), float)
+        if limit <= 1:
+            return u, 1
+        if self.terminal:
+            return u, self.terminal_hold(j, limit)
+        ctx = self.ctx
+        if self.in_fallback:
+            k = min(self.next_j - j, limit)
+            ctx.log.mode[j + 1:j + k] = MODE_FALLBACK
+            return u, k
+        assert self.plan is not None
+        end = self.plan.j0 + ctx.m * ((j - self.plan.j0) // ctx.m + 1)
+        return u, max(1, min(end, self.next_j, j + limit) - j)

@@ -31,3 +31,11 @@ class PeriodicMPC(Controller):
             ctx.log.mode[j] = MODE_FALLBACK
         assert self.u_hold is not None
         return self.u_hold
+
+    def act_block(self, j: int, x: np.ndarray, limit: int) -> tuple[np.ndarray, int]:
+        """:meth:`act` at ``j``, held to the next control instant."""
+        u = np.asarray(self.act(j, x), float)
+        k = max(1, min(self.ctx.m - j % self.ctx.m, limit))
+        if self.in_fallback:
+            self.ctx.log.mode[j + 1:j + k] = MODE_FALLBACK
+        return u, k

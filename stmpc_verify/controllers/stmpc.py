@@ -63,6 +63,28 @@ class STMPC(Controller):
         self.x_hat = self.ctx.nominal_step(self.x_hat, u)
         return u
 
+    def act_block(self, j: int, x: np.ndarray, limit: int) -> tuple[np.ndarray, int]:
+        """:meth:`act` at ``j``, then the steps up to the next event (sample, trigger, terminal
+        law update) or the end of the open-loop input's control period, whichever is first;
+        the prediction ``x_hat`` is advanced over them in one call."""
+        u = np.asarray(self.act(j, x), float)
+        if limit <= 1:
+            return u, 1
+        if self.terminal:
+            return u, self.terminal_hold(j, limit)
+        ctx = self.ctx
+        if self.in_fallback:
+            k = min(self.next_j - j, limit)
+            ctx.log.mode[j + 1:j + k] = MODE_FALLBACK
+            return u, k
+        assert self.plan is not None and self.x_hat is not None
+        end = self.plan.j0 + ctx.m * ((j - self.plan.j0) // ctx.m + 1)  # input changes there
+        k = min(end, self.next_j) - j
+        k = max(1, min(k, limit))
+        if k > 1:
+            self.x_hat = ctx.nominal_step(self.x_hat, u, k - 1)
+        return u, k
+
     # -- events -----------------------------------------------------------------------------
     def _trigger(self, j: int, x: np.ndarray) -> None:
         if self.check_switch(j, x):
@@ -85,8 +107,7 @@ class STMPC(Controller):
             return
         ctx, pb = self.ctx, self.ctx.problem
         assert self.x_hat is not None
-        xd = ctx.log.x_d[j]
-        e = ctx.design.norm_P(pb, pb.errors.error(x, self.x_hat), xd)
+        e = ctx.norm_P(j, pb.errors.error(x, self.x_hat))
         ctx.log.e_sample[j] = e
         self.i += 1
         steps_i = (j - self.jk) // ctx.s

@@ -45,12 +45,23 @@ class TubeMPC(Controller):
             sol = self.solve(j, self.z)
             self.in_fallback = sol is None
             self.u_nom = self.fallback(j, self.z) if sol is None else self.plan.input(ctx, j)
-            xd = ctx.log.x_d[j]
             e = pb.errors.error(x, self.z)
-            anc = -ctx.design.K @ ctx.design.to_frame(pb, e, xd)
+            anc = -ctx.design.K @ ctx.to_frame(j, e)
             self.u_hold = np.clip(self.u_nom + anc, pb.model.u_lb, pb.model.u_ub)
         if self.in_fallback:
             ctx.log.mode[j] = MODE_FALLBACK
         assert self.u_nom is not None and self.u_hold is not None
         self.z = ctx.nominal_step(self.z, self.u_nom)
         return self.u_hold
+
+    def act_block(self, j: int, x: np.ndarray, limit: int) -> tuple[np.ndarray, int]:
+        """:meth:`act` at ``j``, held to the next control instant; the nominal state ``z`` is
+        advanced over the held steps in one call."""
+        u = np.asarray(self.act(j, x), float)
+        k = max(1, min(self.ctx.m - j % self.ctx.m, limit))
+        if k > 1:
+            assert self.z is not None and self.u_nom is not None
+            self.z = self.ctx.nominal_step(self.z, self.u_nom, k - 1)
+            if self.in_fallback:
+                self.ctx.log.mode[j + 1:j + k] = MODE_FALLBACK
+        return u, k
