@@ -1,0 +1,33 @@
+"""``RunContext``'s maps at log rows (the frame matrices of a run, computed once) are bitwise
+the design's own maps (:meth:`Design.norm_P`, :meth:`Design.kappa`, :meth:`Design.to_frame`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stmpc_verify import load_problem
+from stmpc_verify.controllers import RunContext
+from stmpc_verify.simlog import SimLog
+from tests.controllers.test_controllers import lqr_reference_design
+
+
+@pytest.mark.parametrize("frame", ["reference", "inertial"])
+def test_row_maps_equal_the_design_maps(frame: str) -> None:
+    pb = load_problem("paper-case1")
+    des = lqr_reference_design(pb).replace(frame=frame)
+    n, nx = 60, pb.model.nx
+    log = SimLog.empty(n, nx, pb.model.nu, pb.model.nw, {})
+    ts = np.arange(n + 1) * 0.05
+    log.x_d[:] = np.asarray(pb.reference.state(ts)).reshape(nx, n + 1).T
+    ctx = RunContext(problem=pb, design=des, log=log, h=0.01, m=10, s=1, n=n,
+                     backend="fast", soft_fallback=True)
+    rng = np.random.default_rng(0)
+    for j in range(0, n + 1, 7):
+        xe = rng.normal(size=nx)
+        xd = log.x_d[j]
+        assert ctx.norm_P(j, xe) == des.norm_P(pb, xe, xd)
+        assert np.array_equal(ctx.kappa(j, xe), des.kappa(pb, xe, xd))
+        assert np.array_equal(ctx.to_frame(j, xe), des.to_frame(pb, xe, xd))
+    if frame == "reference":  # the rows differ (the frame rotates along the path)
+        assert not np.array_equal(ctx.frame_at(0), ctx.frame_at(30))
