@@ -11,6 +11,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from .callbuf import BufferedCall
 from .models import Model
 
 
@@ -71,7 +72,9 @@ class HeldSteps:
     input, an open-loop input over its control period). Calling the one-step function ``k``
     times costs ``k`` numpy<->CasADi round trips (~20 us each, far more than the RK4 itself);
     ``F.mapaccum(k)`` evaluates the *same* one-step function ``k`` times inside one call, so
-    the states are bitwise those of ``k`` single calls (tests/test_integrate.py).
+    the states are bitwise those of ``k`` single calls (tests/test_integrate.py). The call
+    goes through CasADi's low-overhead buffer interface (:class:`stmpc_verify.callbuf.
+    BufferedCall`: no DM conversion; ~4 us against ~20 us per call).
 
     Parameters
     ----------
@@ -83,6 +86,7 @@ class HeldSteps:
         self.step = step
         self.nx, self.nu, self.nw = (step.size1_in(i) for i in range(3))
         self._fns: dict[int, ca.Function] = {}
+        self._bufs: dict[int, BufferedCall] = {}
 
     def function(self, k: int) -> ca.Function:
         """``G_k([x; u; w_0; ...; w_{k-1}]) -> [x_1 ... x_k]`` (``nx x k``), built once per k."""
@@ -94,6 +98,12 @@ class HeldSteps:
             xs = acc(z[:nx], ca.repmat(z[nx:nx + nu], 1, k), ca.reshape(z[nx + nu:], nw, k))
             fn = self._fns[k] = ca.Function(f"{self.step.name()}_held{k}", [z], [xs])
         return fn
+
+    def _buffer(self, k: int) -> BufferedCall:
+        hit = self._bufs.get(k)
+        if hit is None:
+            hit = self._bufs[k] = BufferedCall(self.function(k))
+        return hit
 
     def run(self, x: np.ndarray, u: np.ndarray, W: np.ndarray) -> np.ndarray:
         """States after each of the ``k = len(W)`` steps from ``x`` under ``u``, as ``(k, nx)``.
@@ -110,8 +120,8 @@ class HeldSteps:
         Returns
         -------
         ndarray
-            Row ``i`` is the state after step ``i + 1``.
+            Row ``i`` is the state after step ``i + 1`` (a new array).
         """
         W = np.asarray(W, float).reshape(-1, self.nw)
         z = np.concatenate([np.asarray(x, float).ravel(), np.asarray(u, float).ravel(), W.ravel()])
-        return np.asarray(self.function(W.shape[0])(z)).T
+        return np.ascontiguousarray(self._buffer(W.shape[0])(z)[0].T)  # column i: x_{i+1}

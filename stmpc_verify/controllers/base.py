@@ -46,6 +46,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..callbuf import BufferedCall
 from ..design import Design
 from ..integrate import HeldSteps
 from ..ocp import OCP, OCPSolution, get_ocp
@@ -128,22 +129,32 @@ class RunContext:
     # -- the design's maps at the log rows (T(x_d(t_j)) computed once per run) ------------------
     def frame_at(self, j: int) -> np.ndarray | None:
         """``T(x_d(t_j))`` of the design's frame (``None`` for ``inertial``), all rows of the
-        run evaluated at once by one mapped CasADi call of the frame's own ``T(x_d)``
+        run evaluated at once by one mapped call of the frame's own ``T(x_d)``
         (:meth:`stmpc_verify.error.ErrorFrame.matrix_sx`), bitwise the per-row matrices."""
         fr = self.problem.frame(self.design.frame)
         if fr.inertial:
             return None
         if self._frames is None:
-            key = ("frame_matrix_fn", self.design.frame)
+            nx, rows = self.problem.model.nx, self.log.x_d.shape[0]
+            key = ("frame_matrix_rows", self.design.frame, rows)
             fn = self.problem._cache.get(key)
             if fn is None:
-                xd = ca.SX.sym("x_d", self.problem.model.nx)
-                fn = self.problem._cache[key] = ca.Function("frame_matrix", [xd],
-                                                            [fr.matrix_sx(xd)])
-            nx, rows = self.problem.model.nx, self.log.x_d.shape[0]
-            flat = np.asarray(fn.map(rows)(self.log.x_d.T))  # (nx, nx * rows), column-major
+                xd = ca.SX.sym("x_d", nx)
+                one = ca.Function("frame_matrix", [xd], [fr.matrix_sx(xd)])
+                fn = self.problem._cache[key] = BufferedCall(one.map(rows))
+            flat = fn(self.log.x_d.T)[0]  # (nx, nx * rows): T_j in columns j nx .. j nx + nx
             self._frames = np.ascontiguousarray(flat.reshape(nx, rows, nx).transpose(1, 0, 2))
         return self._frames[j]
+
+    def error(self, x: np.ndarray, x_d: np.ndarray) -> np.ndarray:
+        """``x - x_d`` with angle states wrapped to ``(-pi, pi]``: the one-vector case of
+        :meth:`stmpc_verify.error.ErrorSystem.error` in scalar arithmetic (the same
+        operations: Python's float ``%`` is numpy's ``mod``), bitwise equal to it."""
+        e = np.asarray(x, float) - np.asarray(x_d, float)
+        for i in self.problem.model.angle_states:
+            w = (float(e[i]) + math.pi) % (2 * math.pi) - math.pi
+            e[i] = math.pi if w == -math.pi else w
+        return e
 
     def to_frame(self, j: int, x_e: np.ndarray) -> np.ndarray:
         """``e = T(x_d(t_j)) x_e`` (:meth:`stmpc_verify.design.Design.to_frame` at row ``j``)."""
@@ -207,9 +218,9 @@ class Controller:
     def check_switch(self, j: int, x: np.ndarray) -> bool:
         """Measure ``x`` at ``t_j`` (a sample) and switch permanently to the terminal law if
         ``||x_e||_P <= r`` (dual mode, docs/math.md §8). Returns ``True`` on switching."""
-        ctx, pb = self.ctx, self.ctx.problem
+        ctx = self.ctx
         self.mark_sample(j)
-        nrm = ctx.norm_P(j, pb.errors.error(x, ctx.log.x_d[j]))
+        nrm = ctx.norm_P(j, ctx.error(x, ctx.log.x_d[j]))
         if self.dual_mode and enters_terminal_set(nrm, ctx.design.r):
             self.terminal = True
             self.j_switch = j
@@ -271,8 +282,7 @@ class Controller:
         """``tau_d(t_j) + kappa(x_e(t_j))`` saturated to ``U`` (docs/math.md §8)."""
         ctx, pb = self.ctx, self.ctx.problem
         xd, ud = ctx.log.x_d[j], ctx.log.u_d[j]
-        xe = pb.errors.error(x, xd)
-        return terminal_input(ud, ctx.kappa(j, xe), pb.model.u_lb, pb.model.u_ub)
+        return terminal_input(ud, ctx.kappa(j, ctx.error(x, xd)), pb.model.u_lb, pb.model.u_ub)
 
     def solve(self, j: int, x: np.ndarray) -> OCPSolution | None:
         """Solve at plant step ``j`` from state ``x`` with the failed-solve policy of the module

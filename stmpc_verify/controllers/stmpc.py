@@ -105,9 +105,9 @@ class STMPC(Controller):
     def _sample(self, j: int, x: np.ndarray) -> None:
         if self.check_switch(j, x):
             return
-        ctx, pb = self.ctx, self.ctx.problem
+        ctx = self.ctx
         assert self.x_hat is not None
-        e = ctx.norm_P(j, pb.errors.error(x, self.x_hat))
+        e = ctx.norm_P(j, ctx.error(x, self.x_hat))
         ctx.log.e_sample[j] = e
         self.i += 1
         steps_i = (j - self.jk) // ctx.s

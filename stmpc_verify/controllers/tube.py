@@ -45,7 +45,7 @@ class TubeMPC(Controller):
             sol = self.solve(j, self.z)
             self.in_fallback = sol is None
             self.u_nom = self.fallback(j, self.z) if sol is None else self.plan.input(ctx, j)
-            e = pb.errors.error(x, self.z)
+            e = ctx.error(x, self.z)
             anc = -ctx.design.K @ ctx.to_frame(j, e)
             self.u_hold = np.clip(self.u_nom + anc, pb.model.u_lb, pb.model.u_ub)
         if self.in_fallback:

@@ -31,3 +31,23 @@ def test_row_maps_equal_the_design_maps(frame: str) -> None:
         assert np.array_equal(ctx.to_frame(j, xe), des.to_frame(pb, xe, xd))
     if frame == "reference":  # the rows differ (the frame rotates along the path)
         assert not np.array_equal(ctx.frame_at(0), ctx.frame_at(30))
+
+
+def test_error_equals_the_error_system() -> None:
+    """The scalar wrap is bitwise numpy's (random values, multiples of pi, the wrap edges)."""
+    pb = load_problem("paper-case1")
+    des = lqr_reference_design(pb)
+    log = SimLog.empty(2, pb.model.nx, pb.model.nu, pb.model.nw, {})
+    ctx = RunContext(problem=pb, design=des, log=log, h=0.01, m=10, s=1, n=2,
+                     backend="fast", soft_fallback=True)
+    rng = np.random.default_rng(3)
+    h = pb.model.heading_index
+    specials = [np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 0.0, -0.0, 1e-300, 2 * np.pi,
+                np.nextafter(np.pi, 0), np.nextafter(-np.pi, 0), 1e6, -1e6]
+    for k in range(300):
+        x, xd = rng.normal(scale=5.0, size=(2, pb.model.nx))
+        if k < len(specials):
+            x[h], xd[h] = specials[k], 0.0
+        want = pb.errors.error(x, xd)
+        got = ctx.error(x, xd)
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
