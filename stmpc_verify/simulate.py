@@ -52,8 +52,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
+from .callbuf import BufferedCall
 from .controllers import CONTROLLERS, RunContext, make_controller
 from .design import Design
 from .errors import ScenarioError, SolverError
@@ -175,10 +177,11 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
             "units": {"state": list(model.state_units), "input": list(model.input_units)}}
     log = SimLog.empty(n, nx, nu, nw, meta)
     log.t[:] = ts
-    log.x_d[:] = np.asarray(problem.reference.state(ts)).reshape(nx, n + 1).T
-    log.u_d[:] = np.asarray(problem.reference.input(ts)).reshape(nu, n + 1).T
-    dist = problem.disturbance(seed_, eta_) if disturbance is None else disturbance
-    log.w[:] = np.asarray(dist(ts)).reshape(nw, n + 1).T
+    log.x_d[:], log.u_d[:] = _reference_rows(problem, n, h)
+    if disturbance is None:
+        log.w[:] = _disturbance_rows(problem, seed_, eta_, n, h)
+    else:
+        log.w[:] = np.asarray(disturbance(ts)).reshape(nw, n + 1).T
 
     ctx = RunContext(problem=problem, design=design, log=log, h=h, m=m, s=s, n=n, backend=be,
                      soft_fallback=bool(sc.solver.soft), trace=trace)
@@ -227,10 +230,62 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     return SimResult(log=log, summary=summary, design=design, timing=timing)
 
 
+#: Runs whose reference / disturbance rows are kept per problem (the falsifier draws many).
+_ROW_CACHE = 16
+
+
+def _cached_rows(problem: Problem, kind: str, key: tuple, make: Callable[[], Any]) -> Any:
+    """Per-problem LRU (in the problem's own cache) of arrays that depend only on ``key``;
+    returned read-only, so a caller can copy but never change them."""
+    store = problem._cache.setdefault(("simulate_rows", kind), {})
+    hit = store.pop(key, None)
+    if hit is None:
+        hit = make()
+        for a in hit if isinstance(hit, tuple) else (hit,):
+            a.setflags(write=False)
+    store[key] = hit  # most recent last
+    while len(store) > _ROW_CACHE:
+        store.pop(next(iter(store)))
+    return hit
+
+
+def _reference_rows(problem: Problem, n: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``x_d(t_j)`` and ``u_d(t_j)`` on the plant grid ``t_j = j h`` as rows (built once)."""
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        ts = np.arange(n + 1) * h
+        nx, nu = problem.model.nx, problem.model.nu
+        return (np.asarray(problem.reference.state(ts)).reshape(nx, n + 1).T.copy(),
+                np.asarray(problem.reference.input(ts)).reshape(nu, n + 1).T.copy())
+    return _cached_rows(problem, "reference", (n, float(h)), make)
+
+
+def _disturbance_rows(problem: Problem, seed: int, eta: float, n: int, h: float) -> np.ndarray:
+    """The scenario's disturbance ``w(t_j)`` for ``seed`` and ``eta`` as rows (built once per
+    ``(seed, eta, n, h)``: the profile's normalisation costs ~20 ms)."""
+    def make() -> np.ndarray:
+        ts = np.arange(n + 1) * h
+        W = problem.disturbance(seed, eta)(ts)
+        return np.asarray(W).reshape(problem.model.nw, n + 1).T.copy()
+    return _cached_rows(problem, "disturbance", (int(seed), float(eta), n, float(h)), make)
+
+
 def v_values(problem: Problem, design: Design, x_e: np.ndarray, x_d: np.ndarray) -> np.ndarray:
-    """``V = ||T(x_d) x_e||_P^2`` row-wise (``T = I`` for the inertial frame), vectorised by
-    :meth:`stmpc_verify.error.ErrorFrame.apply_rows`."""
-    E = problem.frame(design.frame).apply_rows(x_e, x_d)
+    """``V = ||T(x_d) x_e||_P^2`` row-wise (``T = I`` for the inertial frame); ``T(x_d) x_e``
+    by the row map of :meth:`stmpc_verify.error.ErrorFrame.apply_rows` (the same function,
+    evaluated through :class:`stmpc_verify.callbuf.BufferedCall`, built once per row count)."""
+    fr = problem.frame(design.frame)
+    if fr.inertial:
+        E = np.asarray(x_e, float)
+    else:
+        rows = x_e.shape[0]
+        key = ("frame_err_rows", design.frame, rows)
+        fn = problem._cache.get(key)
+        if fn is None:
+            xd = ca.SX.sym("x_d", problem.model.nx)
+            xe = ca.SX.sym("x_e", problem.model.nx)
+            one = ca.Function("frame_err", [xe, xd], [fr.apply_sx(xe, xd)])
+            fn = problem._cache[key] = BufferedCall(one.map(rows))
+        E = fn(np.asarray(x_e, float).T, np.asarray(x_d, float).T)[0].T
     return np.einsum("ij,jk,ik->i", E, design.P, E)
 
 
