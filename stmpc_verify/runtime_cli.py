@@ -334,6 +334,10 @@ def _cfg_simulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="output folder")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--replay", metavar="FILE", help="replay a falsifier counterexample cx-*.json")
+    p.add_argument("--rti", action="store_true",
+                   help="real-time iteration (fast backend): one SQP iteration per trigger from "
+                        "the shifted previous solution; not converged, counted in rti_solves, "
+                        "no evidence for a certificate (docs/perf.md §6)")
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
@@ -342,6 +346,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     from .simulate import simulate
 
     if args.replay is not None:
+        if args.rti:
+            raise ScenarioError("--rti", "a replay re-runs the converged runtime; drop --rti")
         return run_replay(args)
     if args.controller not in CONTROLLERS:
         raise ScenarioError("--controller", f"unknown controller {args.controller!r} "
@@ -353,7 +359,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     out = Path(args.out or WORK_DIR / f"sim-{problem.scenario.name}-{args.controller}")
     with _Progress(args.quiet, "simulate") as prog:
         res = simulate(problem, design, args.controller, duration=args.duration, eta=args.eta,
-                       seed=args.seed, backend=args.backend,
+                       seed=args.seed, backend=args.backend, rti=args.rti,
                        progress=lambda j, n: prog.update(args.controller, j, n))
     res.log.save(out)
     atomic_write_json(out / "summary.json", res.summary)
@@ -362,7 +368,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     s = res.summary
     print(f"{args.controller}: {s['ocp_solves']} OCP solves ({s['solves_before_Xr']} before "
           f"X_r), {s['samples']} samples, {_rmse_text(s['tracking'])}, "
-          f"{s['failures']} failures, {s['soft_solves']} soft solves -> {out}")
+          f"{s['failures']} failures, {s['soft_solves']} soft solves"
+          + (f", {s['rti_solves']} not converged (rti)" if args.rti else "") + f" -> {out}")
     return EXIT_OK
 
 

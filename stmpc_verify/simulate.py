@@ -15,6 +15,9 @@ disturbance realisation for a given seed. The log format is documented in
 * ``ocp_solves``: trigger instants at which an OCP was solved (a hard solve followed by the
   soft fallback counts once); ``nlp_calls``: hard + soft solver calls; ``backend_fallbacks``:
   fast-backend solves re-solved by IPOPT (:mod:`stmpc_verify.controllers.base`);
+  ``solver_mode``: ``"converged"`` (default) or ``"rti"`` (real-time iteration);
+  ``rti_solves``: trigger instants whose input came from a single, not converged, SQP
+  iteration (``0`` unless ``solver_mode = "rti"``; such a run is no evidence for P1);
 * ``samples``: instants at which the state was measured and transmitted (triggers included;
   ``stmpc``: ``t_k^i`` for ``i >= 0``; ``periodic``/``tube``: every control period; dual mode:
   every terminal-law update);
@@ -113,7 +116,7 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
              duration: float | None = None, eta: float | None = None, seed: int | None = None,
              backend: str | None = None, progress: ProgressFn | None = None,
              x0: np.ndarray | None = None, disturbance: Callable[[np.ndarray], Any] | None = None,
-             trace: list | None = None, blocks: bool = True) -> SimResult:
+             trace: list | None = None, blocks: bool = True, rti: bool = False) -> SimResult:
     """Run one closed loop and return its log and summary.
 
     Parameters
@@ -146,6 +149,10 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
         Integrate the plant over the steps on which the controller holds its input in one
         call (:meth:`stmpc_verify.controllers.Controller.act_block`); ``False`` runs one plant
         step per call (the reference path; the log is bitwise the same).
+    rti : bool
+        Real-time iteration (fast backend only; :mod:`stmpc_verify.controllers.base`,
+        docs/perf.md §6): its non-converged solutions are marked ``rti:`` in the log and
+        counted in ``summary["rti_solves"]``; such a run is no evidence for a certificate.
 
     Returns
     -------
@@ -161,6 +168,8 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     """
     t_start = time.perf_counter()
     dur, eta_, seed_, be = check_options(problem, controller, duration, eta, seed, backend)
+    if rti and be != "fast":
+        raise ScenarioError("rti", f"real-time iteration needs the fast backend, not {be!r}")
     design = design.with_eta(eta_)
     sc = problem.scenario
     h = sc.simulation.plant_step
@@ -184,7 +193,7 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
         log.w[:] = np.asarray(disturbance(ts)).reshape(nw, n + 1).T
 
     ctx = RunContext(problem=problem, design=design, log=log, h=h, m=m, s=s, n=n, backend=be,
-                     soft_fallback=bool(sc.solver.soft), trace=trace)
+                     soft_fallback=bool(sc.solver.soft), trace=trace, rti=bool(rti))
     ctrl = make_controller(controller, ctx)
     t_loop0 = time.perf_counter()
     held = ctx.held  # the plant's RK4, k held-input steps per call (bitwise k single steps)
@@ -221,6 +230,8 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     log.V[:] = v_values(problem, design, log.x_e, log.x_d)
     summary = summarize(log, problem, design, controller, ctrl.stats, seed=seed_, eta=eta_,
                         backend=be)
+    summary["solver_mode"] = "rti" if rti else "converged"
+    summary["rti_solves"] = int(ctrl.stats.get("rti_solves") or 0)
     solver = float(np.nansum(log.solve_time[log.trigger]))
     timing = {"setup": t_loop0 - t_start, "plant": t_plant, "solver": solver,
               "prediction": ctx.prediction_time,
@@ -359,7 +370,8 @@ def summarize(log: SimLog, problem: Problem, design: Design, controller: str,
         "inter_trigger": _stats(np.diff(trig_t)),
         "samples_per_trigger": _stats(spt.astype(float)),
         "controller_stats": {k: v for k, v in controller_stats.items()
-                             if k not in ("t_switch", "nlp_calls", "backend_fallbacks")},
+                             if k not in ("t_switch", "nlp_calls", "backend_fallbacks",
+                                          "rti_solves")},
         "design": dd,
     })
 

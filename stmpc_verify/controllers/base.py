@@ -27,6 +27,15 @@ A controller may use the plant state ``x`` only at the instants it marks as samp
    (saturated) from the current measurement, and retries the solve at the next control
    instant.
 
+**Real-time iteration** (``simulate(..., rti=True)``, ``stmpc-verify simulate --rti``; the
+fast backend only; docs/perf.md §6): a trigger that has a previous solution to shift takes
+*one* SQP iteration of the hard OCP from that shift (:data:`stmpc_verify.ocp.RTI_LEVERS`) and
+uses its iterate, converged or not; only the first solve, a solve after a failure and a solve
+after a soft solution go through the converged policy above. Every such trigger is marked
+``rti:<status>`` in ``solver_status`` and counted in the summary's ``rti_solves``. Certificate
+checks never use it (they build their own converged OCPs), and an RTI run is no evidence
+for the certified properties.
+
 **Backend fallback** (``solver.backend = "fast"``): a fast solve that fails is solved again by
 IPOPT from the same guess (:meth:`stmpc_verify.ocp.OCP.solve`) whenever it is the last solve
 the policy above would try: the soft solve, a hard solve without ``solver.soft``, and the hard
@@ -49,7 +58,7 @@ import numpy as np
 from ..callbuf import BufferedCall
 from ..design import Design
 from ..integrate import HeldSteps
-from ..ocp import OCP, OCPSolution, get_ocp
+from ..ocp import OCP, RTI_LEVERS, OCPSolution, get_ocp
 from ..problem import Problem
 from ..simlog import MODE_TERMINAL, SimLog
 from ..trigger import enters_terminal_set, terminal_input
@@ -94,7 +103,10 @@ class RunContext:
     #: Inspection hook: when a list, controllers append one dict per solve and per sampling
     #: decision (read by :mod:`stmpc_verify.evidence`; it never changes what they do).
     trace: list | None = None
-    _ocps: dict[bool, OCP] = field(default_factory=dict, repr=False)
+    #: Real-time iteration (module docstring, docs/perf.md §6): a trigger with a previous
+    #: solution takes one SQP iteration from its shift (not converged, counted).
+    rti: bool = False
+    _ocps: dict[bool | str, OCP] = field(default_factory=dict, repr=False)
     _frames: Any = field(default=None, repr=False)
     #: Wall seconds spent in the nominal prediction (``x_hat``, ``z``) of this run.
     prediction_time: float = 0.0
@@ -103,6 +115,14 @@ class RunContext:
         if soft not in self._ocps:
             self._ocps[soft] = get_ocp(self.problem, self.design, self.backend, soft=soft)
         return self._ocps[soft]
+
+    def ocp_rti(self) -> OCP:
+        """The hard OCP of the fast backend with :data:`stmpc_verify.ocp.RTI_LEVERS` (one SQP
+        iteration, no fallback): a separate cache entry from the converged solver."""
+        if "rti" not in self._ocps:
+            self._ocps["rti"] = get_ocp(self.problem, self.design, "fast", soft=False,
+                                        fast=RTI_LEVERS)
+        return self._ocps["rti"]
 
     def time(self, j: int) -> float:
         return j * self.h
@@ -290,6 +310,10 @@ class Controller:
         ctx, log = self.ctx, self.ctx.log
         t = ctx.time(j)
         warm = None if self.plan is None else self.plan.warm(ctx, j)
+        if ctx.rti and warm is not None and not self.soft_first:
+            used = self._solve_rti(j, x, t, warm)
+            if used is not None:
+                return used
         parts: list[str] = []
         cost = [0.0, 0]
 
@@ -341,6 +365,29 @@ class Controller:
         self.soft_first = is_soft and used.slack > SLACK_TOL
         self.plan = Plan(used, j)
         return used
+
+    def _solve_rti(self, j: int, x: np.ndarray, t: float, warm: OCPSolution
+                   ) -> OCPSolution | None:
+        """Real-time iteration: one SQP iteration from the shifted previous solution. Its
+        iterate is used whenever it is finite (converged or not): the trigger's status reads
+        ``rti:<status>`` and the summary counts it in ``rti_solves``. A solver error or a
+        non-finite iterate returns ``None`` and the converged policy solves instead."""
+        ctx, log = self.ctx, self.ctx.log
+        sol = ctx.ocp_rti().solve(x, t, warm, fallback=False)
+        self.stats["nlp_calls"] = int(self.stats.get("nlp_calls") or 0) + 1
+        if sol.iterations < 0 or not (np.all(np.isfinite(sol.u)) and np.all(np.isfinite(sol.x))):
+            return None
+        self.stats["rti_solves"] = int(self.stats.get("rti_solves") or 0) + 1
+        log.trigger[j] = True
+        log.solver_status[j] = f"rti:{sol.status}"[:160]
+        log.solve_time[j] = sol.solve_time
+        log.iterations[j] = sol.iterations
+        log.slack[j] = 0.0
+        if ctx.trace is not None:
+            ctx.trace.append({"kind": "solve", "j": j, "x": np.array(x, float), "sol": sol,
+                              "soft": False, "hard_success": False, "rti": True})
+        self.plan = Plan(sol, j)
+        return sol
 
     def fallback(self, j: int, x: np.ndarray) -> np.ndarray:
         """Input to hold after a failed solve at ``t_j``: the previous plan's input at ``t_j``

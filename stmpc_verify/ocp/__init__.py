@@ -7,7 +7,7 @@ Modules: :mod:`.transcription` (multiple shooting, layout, the two transcription
 :class:`OCP` object) and :mod:`.cache` (its content-keyed cache :func:`get_ocp`).
 """
 
-from .backends import BACKENDS, FAST_DEFAULTS
+from .backends import BACKENDS, FAST_DEFAULTS, RTI_LEVERS
 from .cache import design_key, get_ocp
 from .codegen import CFLAGS, cache_dir, compiled_functions
 from .core import OCP
@@ -15,4 +15,4 @@ from .solution import FEAS_TOL, OCPSolution
 from .transcription import stage_error
 
 __all__ = ["BACKENDS", "CFLAGS", "FAST_DEFAULTS", "FEAS_TOL", "OCP", "OCPSolution",
-           "cache_dir", "compiled_functions", "design_key", "get_ocp", "stage_error"]
+           "RTI_LEVERS", "cache_dir", "compiled_functions", "design_key", "get_ocp", "stage_error"]

@@ -49,6 +49,12 @@ FAST_DEFAULTS: dict[str, Any] = {"hessian": "auto", "qpsol": "qrqp",
                                  "fallback": True}
 
 
+#: Real-time iteration (``simulate --rti``, docs/perf.md §6): one SQP iteration of the fast
+#: backend's hard OCP from the shifted previous solution, no IPOPT fallback. Its solutions are
+#: not converged; only the runtime uses them, never a certificate check.
+RTI_LEVERS: dict[str, Any] = {"max_iter": 1, "fallback": False}
+
+
 def solver_options(backend: str, tol: float, max_iter: int, soft: bool,
                    equality: list[bool] | None = None,
                    fast: dict[str, Any] | None = None,
