@@ -51,6 +51,10 @@ class BufferedCall:
             self._fb.set_res(i, memoryview(a))
         self._lock = threading.Lock()  # one set of buffers per instance
 
+    def __reduce__(self) -> tuple[Any, tuple[ca.Function]]:
+        """Pickle the function only; the buffers are rebuilt on load."""
+        return (BufferedCall, (self.fn,))
+
     def __call__(self, *args: Any) -> list[np.ndarray]:
         """Evaluate; each argument in the function's shape (a vector may be 1-D).
 

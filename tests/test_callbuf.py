@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -44,3 +46,10 @@ def test_sparse_outputs_are_returned_dense_and_sparse_inputs_refused() -> None:
     y = ca.SX.sym("y", ca.Sparsity.diag(2))
     with pytest.raises(ValueError, match="not dense"):
         BufferedCall(ca.Function("g", [y], [y * 2]))
+
+
+def test_pickles_by_its_function() -> None:
+    x = ca.SX.sym("x", 2)
+    bc = BufferedCall(ca.Function("f", [x], [x * 3.0]))
+    back = pickle.loads(pickle.dumps(bc))
+    assert np.array_equal(back(np.array([1.0, 2.0]))[0], bc(np.array([1.0, 2.0]))[0])

@@ -27,6 +27,8 @@ from .solution import FEAS_TOL, CheckMaps, OCPSolution, violation
 from .transcription import Layout, stage_assembled, stage_functions, sx_nlp
 
 _SQP = ("sqp", "fast")
+#: Reference windows kept per problem (an 18 s run at 0.01 s has 1800 possible instants).
+REF_WINDOW_CACHE = 8192
 
 
 class OCP:
@@ -160,10 +162,20 @@ class OCP:
         xd : (nx, N+1) array
         ud : (nu, N) array
         """
-        ts = t0 + self.dt * np.arange(self.N + 1)
-        xd = np.asarray(self.problem.reference.state(ts), float).reshape(self.nx, self.N + 1)
-        ud = np.asarray(self.problem.reference.input(ts[:-1]), float).reshape(self.nu, self.N)
-        return xd, ud
+        # a pure function of t0: kept per problem (the hard and the soft OCP, every controller
+        # of a comparison and every repeated run solve at the same instants)
+        store = self.problem._cache.setdefault(("ocp_reference_window", self.N, self.dt), {})
+        key = float(t0)
+        hit = store.get(key)
+        if hit is None:
+            ts = t0 + self.dt * np.arange(self.N + 1)
+            xd = np.asarray(self.problem.reference.state(ts), float).reshape(self.nx, self.N + 1)
+            ud = np.asarray(self.problem.reference.input(ts[:-1]), float).reshape(self.nu,
+                                                                                  self.N)
+            if len(store) >= REF_WINDOW_CACHE:
+                store.pop(next(iter(store)))
+            hit = store[key] = (xd, ud)
+        return hit[0].copy(), hit[1].copy()
 
     def cold_guess(self, x: np.ndarray, xd: np.ndarray, ud: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:

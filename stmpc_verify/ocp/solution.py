@@ -14,6 +14,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..callbuf import BufferedCall
 from ..errors import ScenarioError
 
 #: Tolerance of the independent (numpy) feasibility check of a returned solution:
@@ -211,6 +212,7 @@ class CheckMaps:
         ef = fr.map(N)(E, XD[:, 1:])
         z = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(E), ca.vec(XD))
         self._fn = ca.Function("ocp_check", [z], [ca.horzcat(gap, ef)])
+        self._call = BufferedCall(self._fn)  # no DM conversion (bitwise the same numbers)
         self._N, self._nx = N, nx
 
     def __call__(self, X: np.ndarray, U: np.ndarray, E: np.ndarray, xd: np.ndarray
@@ -218,5 +220,5 @@ class CheckMaps:
         """Dynamics gaps ``x_{j+1} - step(x_j, u_j, 0)`` and frame errors ``T(x_d) x_e``,
         both ``(nx, N)``."""
         z = np.concatenate([X.ravel(), U.ravel(), E.ravel(order="F"), xd.ravel(order="F")])
-        out = np.asarray(self._fn(z))
+        out = self._call(z)[0]
         return out[:, :self._N], out[:, self._N:]
