@@ -5,7 +5,7 @@ Usage::
     python benchmarks/closed_loop.py [--scenarios paper-case1,paper-case1-reach,paper-case2-reach]
                                      [--repeats 5] [--duration 18] [--backends ipopt,fast]
                                      [--controllers stmpc] [--compare] [--single-steps]
-                                     [--json OUT]
+                                     [--against DIR] [--json OUT]
 
 Design of each scenario: its shipped certificate ``certificates/<name>.json`` when it exists
 (the certified design the runtime ships; a certificate issued for another scenario sha256 is
@@ -22,7 +22,11 @@ disturbance rows, controller) and ``post`` (errors, ``V``, summary).  ``--single
 the same runs with one plant step per CasADi call (``simulate(..., blocks=False)``: the
 ablation of the block integration; identical logs).  ``--compare`` times
 :func:`stmpc_verify.compare.run_compare` (four controllers, ``compare <scenario>`` without
-writing files) per backend.  The load average is printed before and after.
+writing files) per backend.  ``--against DIR`` also times the ``stmpc`` runs with the package
+of another checkout (``DIR/stmpc_verify``, e.g. ``git archive f174bbc stmpc_verify | tar -x -C
+DIR``: the runtime before the block integration), in a child process right before the same
+runs of this checkout, and prints the ratio (same machine, same minute).  The load average is
+printed before and after.
 
 Targets (issue 12): the 18 s ``stmpc`` run of a certified design that uses the MPC under 0.3 s
 with the fast backend; ``compare paper-case1`` under 3 s.
@@ -31,8 +35,11 @@ with the fast backend; ``compare paper-case1`` under 3 s.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -87,6 +94,30 @@ def time_runs(pb: Problem, design: Design, controller: str, backend: str, durati
             "t_enter_Xr": s["t_enter_Xr"], "failures": s["failures"]}
 
 
+def child_times(directory: str, name: str, backend: str, duration: float, repeats: int
+                ) -> dict[str, float]:
+    """``first_s`` and ``median_s`` of the ``stmpc`` runs with the package in ``directory``."""
+    env = {**os.environ, "PYTHONPATH": str(Path(directory).resolve())}
+    cmd = [sys.executable, __file__, "--child", "--scenarios", name, "--backends", backend,
+           "--duration", str(duration), "--repeats", str(repeats)]
+    out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def run_child(args: argparse.Namespace) -> None:
+    """``--child``: plain ``simulate`` timing with whatever ``stmpc_verify`` is importable."""
+    pb, design, _ = scenario_design(args.scenarios)
+    t0 = time.perf_counter()
+    simulate(pb, design, "stmpc", duration=args.duration, backend=args.backends)
+    first = time.perf_counter() - t0
+    walls = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        simulate(pb, design, "stmpc", duration=args.duration, backend=args.backends)
+        walls.append(time.perf_counter() - t0)
+    print(json.dumps({"first_s": first, "median_s": statistics.median(walls)}))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenarios", default="paper-case1,paper-case1-reach,paper-case2-reach")
@@ -96,8 +127,13 @@ def main() -> None:
     ap.add_argument("--controllers", default="stmpc")
     ap.add_argument("--compare", action="store_true")
     ap.add_argument("--single-steps", action="store_true")
+    ap.add_argument("--against", default=None, metavar="DIR")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child:
+        run_child(args)
+        return
     backends = args.backends.split(",")
     out: dict[str, Any] = {"load_before": os.getloadavg(), "duration": args.duration,
                            "repeats": args.repeats, "baseline": backends[0], "runs": [],
@@ -118,6 +154,9 @@ def main() -> None:
             if args.single_steps:
                 variants += [(be, False) for be in backends]
             for be, blocks in variants:
+                old = None
+                if args.against and ctrl == "stmpc" and blocks:
+                    old = child_times(args.against, name, be, args.duration, args.repeats)
                 r = time_runs(pb, design, ctrl, be, args.duration, args.repeats, blocks)
                 base = base or r["median_s"]
                 label = be if blocks else f"{be}/single"
@@ -127,6 +166,11 @@ def main() -> None:
                       f"{args.duration / r['median_s']:>6.0f} {r['ocp_solves']:>6d} "
                       f"{r['backend_fallbacks']:>3d} "
                       + " ".join(f"{c[k]:>7.4f}" for k in COMPONENTS))
+                if old is not None:
+                    print(f"{'':<18} {'':<11} {'(against)':<12} {old['first_s']:>6.3f} "
+                          f"{old['median_s']:>7.4f}  -> this checkout "
+                          f"{old['median_s'] / r['median_s']:.1f}x faster ({args.against})")
+                    r["against"] = {"dir": args.against, **old}
                 out["runs"].append({"scenario": name, "controller": ctrl, "backend": be,
                                     "blocks": blocks, "design": source, **r})
         if args.compare:

@@ -233,6 +233,9 @@ class Controller:
         self.in_fallback = False
         #: Try the soft OCP first (set after a solve that needed slack; see module docstring).
         self.soft_first = False
+        #: Real-time iteration may start from the plan: the last solve succeeded with the
+        #: hard OCP (or was itself an RTI iterate).
+        self.rti_ready = False
 
     # -- dual mode --------------------------------------------------------------------------
     def check_switch(self, j: int, x: np.ndarray) -> bool:
@@ -310,7 +313,7 @@ class Controller:
         ctx, log = self.ctx, self.ctx.log
         t = ctx.time(j)
         warm = None if self.plan is None else self.plan.warm(ctx, j)
-        if ctx.rti and warm is not None and not self.soft_first:
+        if ctx.rti and warm is not None and self.rti_ready:
             used = self._solve_rti(j, x, t, warm)
             if used is not None:
                 return used
@@ -357,6 +360,7 @@ class Controller:
         if ctx.trace is not None:
             ctx.trace.append({"kind": "solve", "j": j, "x": np.array(x, float), "sol": used,
                               "soft": is_soft, "hard_success": hsol_ok[0]})
+        self.rti_ready = used is not None and not is_soft
         if used is None:
             log.failed[j] = True
             return None

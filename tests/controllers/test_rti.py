@@ -40,6 +40,11 @@ def test_rti_solutions_are_marked_and_counted(case1) -> None:  # noqa: ANN001
     assert s["solver_mode"] == "rti" and s["rti_solves"] == int(marked.sum()) > 0
     assert np.all(log.iterations[log.trigger][marked] <= 1)  # at most one SQP iteration
     assert np.any(log.iterations[log.trigger][marked] == 1)
+    # RTI starts only from a hard (or RTI) solution: never right after a soft or failed one
+    rows = np.flatnonzero(log.trigger)
+    for k in np.flatnonzero(marked):
+        assert k > 0 and not log.soft[rows[k - 1]] and not log.failed[rows[k - 1]]
+    assert s["soft_solves"] > 0
     # the converged policy still solves where there is no previous solution to shift
     assert status[0].startswith("hard:") or status[0].startswith("soft:")
     assert conv.summary["solver_mode"] == "converged" and conv.summary["rti_solves"] == 0
