@@ -22,11 +22,11 @@ disturbance rows, controller) and ``post`` (errors, ``V``, summary).  ``--single
 the same runs with one plant step per CasADi call (``simulate(..., blocks=False)``: the
 ablation of the block integration; identical logs).  ``--compare`` times
 :func:`stmpc_verify.compare.run_compare` (four controllers, ``compare <scenario>`` without
-writing files) per backend.  ``--against DIR`` also times the ``stmpc`` runs with the package
-of another checkout (``DIR/stmpc_verify``, e.g. ``git archive f174bbc stmpc_verify | tar -x -C
-DIR``: the runtime before the block integration), in a child process right before the same
-runs of this checkout, and prints the ratio (same machine, same minute).  The load average is
-printed before and after.
+writing files) per backend.  ``--against DIR`` also times the ``stmpc`` runs (and
+``compare``) with the package of another checkout (``DIR/stmpc_verify``, e.g. ``git archive
+f174bbc stmpc_verify | tar -x -C DIR``: the runtime before the block integration), in a child
+process right before the same runs of this checkout, and prints the ratio (same machine, same
+minute).  The load average is printed before and after.
 
 Targets (issue 12): the 18 s ``stmpc`` run of a certified design that uses the MPC under 0.3 s
 with the fast backend; ``compare paper-case1`` under 3 s.
@@ -94,12 +94,15 @@ def time_runs(pb: Problem, design: Design, controller: str, backend: str, durati
             "t_enter_Xr": s["t_enter_Xr"], "failures": s["failures"]}
 
 
-def child_times(directory: str, name: str, backend: str, duration: float, repeats: int
-                ) -> dict[str, float]:
-    """``first_s`` and ``median_s`` of the ``stmpc`` runs with the package in ``directory``."""
+def child_times(directory: str, name: str, backend: str, duration: float, repeats: int,
+                compare: bool = False) -> dict[str, float]:
+    """``first_s`` and ``median_s`` of the ``stmpc`` runs (``compare``: of ``run_compare``)
+    with the package in ``directory``."""
     env = {**os.environ, "PYTHONPATH": str(Path(directory).resolve())}
     cmd = [sys.executable, __file__, "--child", "--scenarios", name, "--backends", backend,
            "--duration", str(duration), "--repeats", str(repeats)]
+    if compare:
+        cmd.append("--compare")
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -107,13 +110,20 @@ def child_times(directory: str, name: str, backend: str, duration: float, repeat
 def run_child(args: argparse.Namespace) -> None:
     """``--child``: plain ``simulate`` timing with whatever ``stmpc_verify`` is importable."""
     pb, design, _ = scenario_design(args.scenarios)
+
+    def once() -> None:
+        if args.compare:
+            run_compare(pb, design, duration=args.duration, backend=args.backends)
+        else:
+            simulate(pb, design, "stmpc", duration=args.duration, backend=args.backends)
+
     t0 = time.perf_counter()
-    simulate(pb, design, "stmpc", duration=args.duration, backend=args.backends)
+    once()
     first = time.perf_counter() - t0
     walls = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        simulate(pb, design, "stmpc", duration=args.duration, backend=args.backends)
+        once()
         walls.append(time.perf_counter() - t0)
     print(json.dumps({"first_s": first, "median_s": statistics.median(walls)}))
 
@@ -176,6 +186,10 @@ def main() -> None:
         if args.compare:
             base = None
             for be in backends:
+                old = None
+                if args.against:
+                    old = child_times(args.against, name, be, args.duration,
+                                      max(1, args.repeats), compare=True)
                 run_compare(pb, design, duration=args.duration, backend=be)  # build
                 walls = []
                 for _ in range(max(1, args.repeats)):
@@ -185,8 +199,11 @@ def main() -> None:
                 w = statistics.median(walls)
                 base = base or w
                 print(f"compare {name} (4 controllers) {be:<6} warm median {w:.3f} s, "
-                      f"{base / w:.1f}x the baseline")
-                out["compare"].append({"scenario": name, "backend": be, "median_s": w})
+                      f"{base / w:.1f}x the baseline"
+                      + ("" if old is None else f"; against: {old['median_s']:.3f} s, this "
+                         f"checkout {old['median_s'] / w:.1f}x faster"))
+                out["compare"].append({"scenario": name, "backend": be, "median_s": w,
+                                       "against": old})
     out["load_after"] = os.getloadavg()
     print(f"\nload average {os.getloadavg()[0]:.2f}")
     if args.json:
