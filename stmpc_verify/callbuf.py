@@ -81,3 +81,31 @@ class BufferedCall:
                     d[nz] = o
                     res.append(d)
             return res
+
+
+def lru(cache: dict, name: str, key: Any, make: Any, size: int = 16) -> Any:
+    """``cache[name][key]``, built by ``make()`` on a miss; at most ``size`` keys per ``name``
+    (least recently used dropped). ``cache`` is a per-problem dict (``Problem._cache``), so
+    entries live and die with the problem and are keyed on content, never on identity.
+
+    Parameters
+    ----------
+    cache : dict
+    name : str
+    key : hashable
+    make : callable
+        ``make() -> value``.
+    size : int, optional
+
+    Returns
+    -------
+    object
+    """
+    store = cache.setdefault(("lru", name), {})
+    hit = store.pop(key, None)
+    if hit is None:
+        hit = make()
+    store[key] = hit  # most recent last
+    while len(store) > size:
+        store.pop(next(iter(store)))
+    return hit

@@ -58,7 +58,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .callbuf import BufferedCall
+from .callbuf import BufferedCall, lru
 from .controllers import CONTROLLERS, RunContext, make_controller
 from .design import Design
 from .errors import ScenarioError, SolverError
@@ -246,18 +246,14 @@ _ROW_CACHE = 16
 
 
 def _cached_rows(problem: Problem, kind: str, key: tuple, make: Callable[[], Any]) -> Any:
-    """Per-problem LRU (in the problem's own cache) of arrays that depend only on ``key``;
-    returned read-only, so a caller can copy but never change them."""
-    store = problem._cache.setdefault(("simulate_rows", kind), {})
-    hit = store.pop(key, None)
-    if hit is None:
+    """Per-problem LRU (:func:`stmpc_verify.callbuf.lru`) of arrays that depend only on
+    ``key``; returned read-only, so a caller can copy but never change them."""
+    def build() -> Any:
         hit = make()
         for a in hit if isinstance(hit, tuple) else (hit,):
             a.setflags(write=False)
-    store[key] = hit  # most recent last
-    while len(store) > _ROW_CACHE:
-        store.pop(next(iter(store)))
-    return hit
+        return hit
+    return lru(problem._cache, f"simulate_rows_{kind}", key, build, _ROW_CACHE)
 
 
 def _reference_rows(problem: Problem, n: int, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -289,13 +285,14 @@ def v_values(problem: Problem, design: Design, x_e: np.ndarray, x_d: np.ndarray)
         E = np.asarray(x_e, float)
     else:
         rows = x_e.shape[0]
-        key = ("frame_err_rows", design.frame, rows)
-        fn = problem._cache.get(key)
-        if fn is None:
+
+        def make() -> BufferedCall:
             xd = ca.SX.sym("x_d", problem.model.nx)
             xe = ca.SX.sym("x_e", problem.model.nx)
-            one = ca.Function("frame_err", [xe, xd], [fr.apply_sx(xe, xd)])
-            fn = problem._cache[key] = BufferedCall(one.map(rows))
+            return BufferedCall(ca.Function("frame_err", [xe, xd],
+                                            [fr.apply_sx(xe, xd)]).map(rows))
+
+        fn = lru(problem._cache, "frame_err_rows", (design.frame, rows), make)
         E = fn(np.asarray(x_e, float).T, np.asarray(x_d, float).T)[0].T
     return np.einsum("ij,jk,ik->i", E, design.P, E)
 

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from stmpc_verify.callbuf import BufferedCall
+from stmpc_verify.callbuf import BufferedCall, lru
 
 
 def test_buffered_call_equals_the_ordinary_call() -> None:
@@ -53,3 +53,17 @@ def test_pickles_by_its_function() -> None:
     bc = BufferedCall(ca.Function("f", [x], [x * 3.0]))
     back = pickle.loads(pickle.dumps(bc))
     assert np.array_equal(back(np.array([1.0, 2.0]))[0], bc(np.array([1.0, 2.0]))[0])
+
+
+def test_lru_keeps_the_most_recent_entries() -> None:
+    cache: dict = {}
+    made: list[int] = []
+
+    def maker(k: int):  # noqa: ANN202
+        return lambda: made.append(k) or k * 10
+
+    for k in (1, 2, 3, 1, 4):  # 1 is used again before 4 arrives: 2 is dropped
+        assert lru(cache, "t", k, maker(k), size=3) == k * 10
+    assert made == [1, 2, 3, 4]
+    assert lru(cache, "t", 1, maker(1), size=3) == 10 and made == [1, 2, 3, 4]
+    assert lru(cache, "t", 2, maker(2), size=3) == 20 and made == [1, 2, 3, 4, 2]

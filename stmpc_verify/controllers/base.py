@@ -55,7 +55,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..callbuf import BufferedCall
+from ..callbuf import BufferedCall, lru
 from ..design import Design
 from ..integrate import HeldSteps
 from ..ocp import OCP, RTI_LEVERS, OCPSolution, get_ocp
@@ -156,12 +156,13 @@ class RunContext:
             return None
         if self._frames is None:
             nx, rows = self.problem.model.nx, self.log.x_d.shape[0]
-            key = ("frame_matrix_rows", self.design.frame, rows)
-            fn = self.problem._cache.get(key)
-            if fn is None:
+
+            def make() -> BufferedCall:
                 xd = ca.SX.sym("x_d", nx)
-                one = ca.Function("frame_matrix", [xd], [fr.matrix_sx(xd)])
-                fn = self.problem._cache[key] = BufferedCall(one.map(rows))
+                return BufferedCall(ca.Function("frame_matrix", [xd],
+                                                [fr.matrix_sx(xd)]).map(rows))
+
+            fn = lru(self.problem._cache, "frame_matrix_rows", (self.design.frame, rows), make)
             flat = fn(self.log.x_d.T)[0]  # (nx, nx * rows): T_j in columns j nx .. j nx + nx
             self._frames = np.ascontiguousarray(flat.reshape(nx, rows, nx).transpose(1, 0, 2))
         return self._frames[j]
