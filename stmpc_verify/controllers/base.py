@@ -131,11 +131,8 @@ class RunContext:
     def held(self) -> HeldSteps:
         """The plant's one-step RK4 as :class:`~stmpc_verify.integrate.HeldSteps`, built once
         per problem (kept in the problem's own cache, keyed by the plant step)."""
-        key = ("held_steps", float(self.h))
-        hit = self.problem._cache.get(key)
-        if hit is None:
-            hit = self.problem._cache[key] = HeldSteps(self.problem.plant_step)
-        return hit
+        return lru(self.problem._cache, "held_steps", float(self.h),
+                   lambda: HeldSteps(self.problem.plant_step))
 
     def nominal_step(self, x: np.ndarray, u: np.ndarray, k: int = 1) -> np.ndarray:
         """``k`` plant steps of the *nominal* model (``w = 0``) with the plant's RK4 under the
@@ -156,13 +153,9 @@ class RunContext:
             return None
         if self._frames is None:
             nx, rows = self.problem.model.nx, self.log.x_d.shape[0]
-
-            def make() -> BufferedCall:
-                xd = ca.SX.sym("x_d", nx)
-                return BufferedCall(ca.Function("frame_matrix", [xd],
-                                                [fr.matrix_sx(xd)]).map(rows))
-
-            fn = lru(self.problem._cache, "frame_matrix_rows", (self.design.frame, rows), make)
+            xd = ca.SX.sym("x_d", nx)
+            fn = lru(self.problem._cache, "frame_matrix_rows", (self.design.frame, rows),
+                     lambda: BufferedCall(ca.Function("T", [xd], [fr.matrix_sx(xd)]).map(rows)))
             flat = fn(self.log.x_d.T)[0]  # (nx, nx * rows): T_j in columns j nx .. j nx + nx
             self._frames = np.ascontiguousarray(flat.reshape(nx, rows, nx).transpose(1, 0, 2))
         return self._frames[j]
