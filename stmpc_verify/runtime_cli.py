@@ -355,6 +355,9 @@ def _run_simulate(args: argparse.Namespace) -> int:
     _check_floats(args)
     problem = load_run_problem(args)
     _check_duration(args, problem)
+    if args.rti and (args.backend or problem.scenario.solver.backend) != "fast":
+        raise ScenarioError("--rti", "real-time iteration needs the fast backend "
+                            "(--backend fast)")
     design = load_design(problem, args.certificate)
     out = Path(args.out or WORK_DIR / f"sim-{problem.scenario.name}-{args.controller}")
     with _Progress(args.quiet, "simulate") as prog:

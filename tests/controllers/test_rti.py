@@ -123,3 +123,16 @@ def test_h5_solves_with_the_converged_solver(monkeypatch) -> None:  # noqa: ANN0
     monkeypatch.setattr(OCP, "solve", spy)
     h5_checks(pb, des, 0, StageData())
     assert used and all(f.get("max_iter") != RTI_LEVERS["max_iter"] for f in used)
+
+
+def test_cli_rti_with_ipopt_is_bad_input(tmp_path) -> None:  # noqa: ANN001
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "stmpc_verify.cli", "simulate", "paper-case1",
+                        "--rti", "--backend", "ipopt", "--duration", "0.2", "--no-figures",
+                        "--quiet", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, check=False)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "rti" in lines[0] and "fast backend" in lines[0]
