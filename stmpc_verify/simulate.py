@@ -15,6 +15,9 @@ disturbance realisation for a given seed. The log format is documented in
 * ``ocp_solves``: trigger instants at which an OCP was solved (a hard solve followed by the
   soft fallback counts once); ``nlp_calls``: hard + soft solver calls; ``backend_fallbacks``:
   fast-backend solves re-solved by IPOPT (:mod:`stmpc_verify.controllers.base`);
+  ``solver_mode``: ``"converged"`` (default) or ``"rti"`` (real-time iteration);
+  ``rti_solves``: trigger instants whose input came from a single, not converged, SQP
+  iteration (``0`` unless ``solver_mode = "rti"``; such a run is no evidence for P1);
 * ``samples``: instants at which the state was measured and transmitted (triggers included;
   ``stmpc``: ``t_k^i`` for ``i >= 0``; ``periodic``/``tube``: every control period; dual mode:
   every terminal-law update);
@@ -47,16 +50,18 @@ Non-finite numbers (``delta_min = inf`` when ``eta = 0``) are written as ``null`
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
+from .callbuf import BufferedCall, lru
 from .controllers import CONTROLLERS, RunContext, make_controller
 from .design import Design
 from .errors import ScenarioError, SolverError
-from .integrate import one_vector
 from .io import to_jsonable
 from .ocp import BACKENDS
 from .problem import Problem
@@ -75,6 +80,13 @@ class SimResult:
     log: SimLog
     summary: dict[str, Any]
     design: Design
+    #: Wall seconds of this run by component (not part of the summary; benchmarks/closed_loop.py):
+    #: ``setup`` (options, reference, disturbance, controller), ``plant`` (plant integration),
+    #: ``solver`` (OCP solves, the log's ``solve_time``), ``prediction`` (the nominal
+    #: ``x_hat`` / ``z``), ``controller`` (the rest of the controllers: trigger rule, terminal
+    #: law, logging, re-check of each solution, OCP lookup), ``loop`` (the plant loop),
+    #: ``post`` (errors, ``V``, summary), ``total``.
+    timing: dict[str, float] = field(default_factory=dict)
 
 
 def check_options(problem: Problem, controller: str, duration: float | None,
@@ -104,7 +116,7 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
              duration: float | None = None, eta: float | None = None, seed: int | None = None,
              backend: str | None = None, progress: ProgressFn | None = None,
              x0: np.ndarray | None = None, disturbance: Callable[[np.ndarray], Any] | None = None,
-             trace: list | None = None) -> SimResult:
+             trace: list | None = None, blocks: bool = True, rti: bool = False) -> SimResult:
     """Run one closed loop and return its log and summary.
 
     Parameters
@@ -133,6 +145,14 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     trace : list, optional
         Inspection hook: the controller appends its solves and sampling decisions
         (:class:`stmpc_verify.controllers.RunContext`); the run itself is unchanged.
+    blocks : bool
+        Integrate the plant over the steps on which the controller holds its input in one
+        call (:meth:`stmpc_verify.controllers.Controller.act_block`); ``False`` runs one plant
+        step per call (the reference path; the log is bitwise the same).
+    rti : bool
+        Real-time iteration (fast backend only; :mod:`stmpc_verify.controllers.base`,
+        docs/perf.md §6): its non-converged solutions are marked ``rti:`` in the log and
+        counted in ``summary["rti_solves"]``; such a run is no evidence for a certificate.
 
     Returns
     -------
@@ -146,7 +166,10 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
     SolverError
         If the plant state leaves the finite numbers.
     """
+    t_start = time.perf_counter()
     dur, eta_, seed_, be = check_options(problem, controller, duration, eta, seed, backend)
+    if rti and be != "fast":
+        raise ScenarioError("rti", f"real-time iteration needs the fast backend, not {be!r}")
     design = design.with_eta(eta_)
     sc = problem.scenario
     h = sc.simulation.plant_step
@@ -163,40 +186,114 @@ def simulate(problem: Problem, design: Design, controller: str = "stmpc", *,
             "units": {"state": list(model.state_units), "input": list(model.input_units)}}
     log = SimLog.empty(n, nx, nu, nw, meta)
     log.t[:] = ts
-    log.x_d[:] = np.asarray(problem.reference.state(ts)).reshape(nx, n + 1).T
-    log.u_d[:] = np.asarray(problem.reference.input(ts)).reshape(nu, n + 1).T
-    dist = problem.disturbance(seed_, eta_) if disturbance is None else disturbance
-    log.w[:] = np.asarray(dist(ts)).reshape(nw, n + 1).T
+    log.x_d[:], log.u_d[:] = _reference_rows(problem, n, h)
+    if disturbance is None:
+        log.w[:] = _disturbance_rows(problem, seed_, eta_, n, h)
+    else:
+        log.w[:] = np.asarray(disturbance(ts)).reshape(nw, n + 1).T
 
     ctx = RunContext(problem=problem, design=design, log=log, h=h, m=m, s=s, n=n, backend=be,
-                     soft_fallback=bool(sc.solver.soft), trace=trace)
+                     soft_fallback=bool(sc.solver.soft), trace=trace, rti=bool(rti))
     ctrl = make_controller(controller, ctx)
-    plant = one_vector(problem.plant_step)  # one numpy<->DM conversion per step, not three
+    t_loop0 = time.perf_counter()
+    held = ctx.held  # the plant's RK4, k held-input steps per call (bitwise k single steps)
     x = np.array(problem.x0 if x0 is None else x0, float).ravel()
     if x.shape != (nx,) or not np.all(np.isfinite(x)):
         raise ScenarioError("x0", f"must be {nx} finite numbers")
-    for j in range(n):
+    t_plant = t_ctrl = 0.0
+    t_loop = time.perf_counter()
+    j = 0
+    while j < n:
         log.x[j] = x
-        u = np.asarray(ctrl.act(j, x), float)
-        log.u[j] = u
-        x = np.asarray(plant(np.concatenate([x, u, log.w[j]]))).ravel()
-        if not np.all(np.isfinite(x)):
-            raise SolverError("plant", "non-finite state", f"at t = {ts[j + 1]:.3f} s "
+        t0 = time.perf_counter()
+        u, k = ctrl.act_block(j, x, (n - j) if blocks else 1)
+        t1 = time.perf_counter()
+        log.u[j:j + k] = u
+        X = held.run(x, u, log.w[j:j + k])
+        t_plant += time.perf_counter() - t1
+        t_ctrl += t1 - t0
+        bad = ~np.all(np.isfinite(X), axis=1)
+        if bad.any():
+            jb = j + int(np.argmax(bad))
+            raise SolverError("plant", "non-finite state", f"at t = {ts[jb + 1]:.3f} s "
                               f"with controller {controller!r}")
+        log.x[j + 1:j + k] = X[:-1]
+        x = X[-1]
         if progress is not None:
-            progress(j + 1, n)
+            for i in range(j + 1, j + k + 1):
+                progress(i, n)
+        j += k
+    t_loop = time.perf_counter() - t_loop
+    t0 = time.perf_counter()
     log.x[n] = x
     log.x_e[:] = problem.errors.error(log.x.T, log.x_d.T).T
     log.V[:] = v_values(problem, design, log.x_e, log.x_d)
     summary = summarize(log, problem, design, controller, ctrl.stats, seed=seed_, eta=eta_,
                         backend=be)
-    return SimResult(log=log, summary=summary, design=design)
+    summary["solver_mode"] = "rti" if rti else "converged"
+    summary["rti_solves"] = int(ctrl.stats.get("rti_solves") or 0)
+    solver = float(np.nansum(log.solve_time[log.trigger]))
+    timing = {"setup": t_loop0 - t_start, "plant": t_plant, "solver": solver,
+              "prediction": ctx.prediction_time,
+              "controller": t_ctrl - solver - ctx.prediction_time,
+              "loop": t_loop, "post": time.perf_counter() - t0}
+    timing["total"] = time.perf_counter() - t_start
+    return SimResult(log=log, summary=summary, design=design, timing=timing)
+
+
+#: Runs whose reference / disturbance rows are kept per problem (the falsifier draws many).
+_ROW_CACHE = 16
+
+
+def _cached_rows(problem: Problem, kind: str, key: tuple, make: Callable[[], Any]) -> Any:
+    """Per-problem LRU (:func:`stmpc_verify.callbuf.lru`) of arrays that depend only on
+    ``key``; returned read-only, so a caller can copy but never change them."""
+    def build() -> Any:
+        hit = make()
+        for a in hit if isinstance(hit, tuple) else (hit,):
+            a.setflags(write=False)
+        return hit
+    return lru(problem._cache, f"simulate_rows_{kind}", key, build, _ROW_CACHE)
+
+
+def _reference_rows(problem: Problem, n: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``x_d(t_j)`` and ``u_d(t_j)`` on the plant grid ``t_j = j h`` as rows (built once)."""
+    def make() -> tuple[np.ndarray, np.ndarray]:
+        ts = np.arange(n + 1) * h
+        nx, nu = problem.model.nx, problem.model.nu
+        return (np.asarray(problem.reference.state(ts)).reshape(nx, n + 1).T.copy(),
+                np.asarray(problem.reference.input(ts)).reshape(nu, n + 1).T.copy())
+    return _cached_rows(problem, "reference", (n, float(h)), make)
+
+
+def _disturbance_rows(problem: Problem, seed: int, eta: float, n: int, h: float) -> np.ndarray:
+    """The scenario's disturbance ``w(t_j)`` for ``seed`` and ``eta`` as rows (built once per
+    ``(seed, eta, n, h)``: the profile's normalisation costs ~20 ms)."""
+    def make() -> np.ndarray:
+        ts = np.arange(n + 1) * h
+        W = problem.disturbance(seed, eta)(ts)
+        return np.asarray(W).reshape(problem.model.nw, n + 1).T.copy()
+    return _cached_rows(problem, "disturbance", (int(seed), float(eta), n, float(h)), make)
 
 
 def v_values(problem: Problem, design: Design, x_e: np.ndarray, x_d: np.ndarray) -> np.ndarray:
-    """``V = ||T(x_d) x_e||_P^2`` row-wise (``T = I`` for the inertial frame), vectorised by
-    :meth:`stmpc_verify.error.ErrorFrame.apply_rows`."""
-    E = problem.frame(design.frame).apply_rows(x_e, x_d)
+    """``V = ||T(x_d) x_e||_P^2`` row-wise (``T = I`` for the inertial frame); ``T(x_d) x_e``
+    by the row map of :meth:`stmpc_verify.error.ErrorFrame.apply_rows` (the same function,
+    evaluated through :class:`stmpc_verify.callbuf.BufferedCall`, built once per row count)."""
+    fr = problem.frame(design.frame)
+    if fr.inertial:
+        E = np.asarray(x_e, float)
+    else:
+        rows = x_e.shape[0]
+
+        def make() -> BufferedCall:
+            xd = ca.SX.sym("x_d", problem.model.nx)
+            xe = ca.SX.sym("x_e", problem.model.nx)
+            return BufferedCall(ca.Function("frame_err", [xe, xd],
+                                            [fr.apply_sx(xe, xd)]).map(rows))
+
+        fn = lru(problem._cache, "frame_err_rows", (design.frame, rows), make)
+        E = fn(np.asarray(x_e, float).T, np.asarray(x_d, float).T)[0].T
     return np.einsum("ij,jk,ik->i", E, design.P, E)
 
 
@@ -270,7 +367,8 @@ def summarize(log: SimLog, problem: Problem, design: Design, controller: str,
         "inter_trigger": _stats(np.diff(trig_t)),
         "samples_per_trigger": _stats(spt.astype(float)),
         "controller_stats": {k: v for k, v in controller_stats.items()
-                             if k not in ("t_switch", "nlp_calls", "backend_fallbacks")},
+                             if k not in ("t_switch", "nlp_calls", "backend_fallbacks",
+                                          "rti_solves")},
         "design": dd,
     })
 
