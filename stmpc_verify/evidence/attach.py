@@ -14,12 +14,18 @@ from typing import Any
 from ..certificate import Certificate, certificate_verdict
 from ..design import Design
 from ..scenario import scenario_from_data
-from .falsify import FalsifyResult, eta_search, falsify, operating_box, write_results
+from .falsify import FalsifyResult, eta_search, falsify, operating_box, search_data, write_results
 from .properties import STATE_PROPERTIES
 
 METHOD = ("falsifier: hypothesis search (one find per property, shrinking) over initial states "
-          "in and outside X_r and admissible piecewise-constant, bang-bang, sinusoidal and zero "
-          "disturbances; P1-P5 checked on the running STMPC (docs/evidence.md)")
+          "in and outside X_r and near x0, and admissible piecewise-constant, bang-bang, "
+          "sinusoidal and zero disturbances; then a CasADi worst case over piecewise-constant "
+          "disturbance sequences (P1, P2, P5), replayed in closed loop; P1-P5 checked on the "
+          "running STMPC (docs/evidence.md)")
+#: Worst-case optimiser starts per property in the attached evidence (the audit runs on about
+#: 12 certificates and every probe of the eta search; each start is one IPOPT solve and one
+#: closed-loop replay).
+ATTACH_STARTS = 2
 
 
 def evidence_section(res: FalsifyResult, *, budget: int, seed: int, eta_max: float | None,
@@ -32,17 +38,16 @@ def evidence_section(res: FalsifyResult, *, budget: int, seed: int, eta_max: flo
         assert s.found is not None
         cxs.append({"property": s.prop, "file": files[n] if n < len(files) else None,
                     "eta": res.eta, "at_certified_eta": True, "t": s.found["t"],
-                    "excess": float(s.found["excess"]), "detail": s.found["detail"]})
+                    "excess": float(s.found["excess"]), "detail": s.found["detail"],
+                    "method": s.found.get("method"),
+                    "predicted_excess": s.found.get("predicted_excess")})
     if search is not None:
         ef = search.get("eta_falsified")
     else:
         ef = res.eta if cxs else None
-    return {"method": METHOD, "eta": res.eta, "budget": int(budget), "seed": int(seed),
-            "duration": duration,
-            "properties": {p: {"examples": s.examples, "rejected": s.rejected,
-                               "best_excess": s.best, "counterexample": s.found is not None,
-                               "seed": s.seed, "seconds": round(s.seconds, 3)}
-                           for p, s in res.searches.items()},
+    return {"method": METHOD, "search_method": res.method, "eta": res.eta,
+            "budget": int(budget), "seed": int(seed), "duration": duration,
+            "properties": {p: search_data(s) for p, s in res.searches.items()},
             "counterexamples": cxs, "eta_max": eta_max, "eta_falsified": ef,
             "ratio": (ef / eta_max) if (ef is not None and eta_max) else None,
             "eta_search": search}
@@ -50,7 +55,8 @@ def evidence_section(res: FalsifyResult, *, budget: int, seed: int, eta_max: flo
 
 def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1,
            search_eta: bool = False, eta_hi: float | None = None,
-           out_dir: str | Path | None = None, duration: float | None = None) -> Certificate:
+           out_dir: str | Path | None = None, duration: float | None = None,
+           method: str = "both", starts: int = ATTACH_STARTS) -> Certificate:
     """A copy of ``cert`` with its ``evidence`` section and the re-decided verdict.
 
     Parameters
@@ -70,6 +76,10 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
         Where the counterexample files ``cx-<property>-<n>.json`` go (none written without).
     duration : float, optional
         Run length of each example (default: the scenario's).
+    method : {"random", "worst-case", "both"}
+        Search method (docs/evidence.md §7).
+    starts : int
+        Worst-case optimiser starts per property.
 
     Returns
     -------
@@ -82,13 +92,13 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
     eta_max = cert.quantities.get("eta_max")
     box = operating_box(cert.quantities)
     res = falsify(sc, design, eta=design.eta, budget=budget, seed=seed, jobs=jobs,
-                  duration=duration, box=box)
+                  duration=duration, box=box, method=method, starts=starts)
     search = None
     if search_eta:
         hi = eta_hi if eta_hi is not None else 100 * max(design.eta, 1e-12)
         search = eta_search(sc, design, eta_hi=hi, budget=budget, seed=seed, jobs=jobs,
                             duration=duration, first=res, box=box,
-                            properties=STATE_PROPERTIES)
+                            properties=STATE_PROPERTIES, method=method, starts=starts)
     files: list[str] = []
     if out_dir is not None:
         summary = write_results(res, Path(out_dir), sc, {"certificate": cert.name})

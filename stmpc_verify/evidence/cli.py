@@ -1,7 +1,8 @@
 """``stmpc-verify falsify`` (registered with :mod:`stmpc_verify.cli`; docs/evidence.md §3).
 
 ``stmpc-verify falsify SCENARIO [--certificate CERT] [--budget N] [--eta X] [--seed S]
-[--jobs N] [--duration S] [--out DIR] [--eta-search] [--eta-hi X] [--properties P1,..]``
+[--jobs N] [--duration S] [--out DIR] [--eta-search] [--eta-hi X] [--properties P1,..]
+[--method random|worst-case|both] [--starts N]``
 searches initial states and
 admissible disturbances that break P1-P5, writes ``DIR/cx-<property>-<n>.json`` per
 counterexample and ``DIR/falsify.json``; progress on stderr. Exit status 0: nothing found within
@@ -59,6 +60,11 @@ def _cfg(p: argparse.ArgumentParser) -> None:
                    help="upper end of the eta bisection (default 100 x eta)")
     p.add_argument("--properties", default=",".join(PROPERTIES),
                    help="comma-separated subset of P1,P2,P2r,P3,P4,P5 (default all)")
+    p.add_argument("--method", default="both", choices=("random", "worst-case", "both"),
+                   help="randomised search, CasADi worst case (P1, P2, P5), or both "
+                        "(default both)")
+    p.add_argument("--starts", type=int, default=3,
+                   help="worst-case optimiser starts per property (default 3)")
     p.add_argument("--set", dest="updates", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field (repeatable)")
 
@@ -72,6 +78,8 @@ def _run(args: argparse.Namespace) -> int:
         raise ScenarioError("--budget", f"must be an integer >= 1, got {args.budget}")
     if args.eta is not None and not (math.isfinite(args.eta) and args.eta >= 0):
         raise ScenarioError("--eta", f"must be a finite number >= 0, got {args.eta}")
+    if args.starts < 0:
+        raise ScenarioError("--starts", f"must be an integer >= 0, got {args.starts}")
     if args.seed < 0:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
     if args.jobs == 0:
@@ -93,14 +101,15 @@ def _run(args: argparse.Namespace) -> int:
         eta_max, box = cert.quantities.get("eta_max"), operating_box(cert.quantities)
     out = Path(args.out or WORK_DIR / f"falsify-{sc.name}")
     res = falsify(sc, design, eta=args.eta, budget=args.budget, seed=args.seed, jobs=args.jobs,
-                  duration=args.duration, properties=props, box=box)
+                  duration=args.duration, properties=props, box=box, method=args.method,
+                  starts=args.starts)
     extra: dict = {"design_eta": design.eta, "eta_max": eta_max, "budget": args.budget,
-                   "seed": args.seed, "certificate": args.certificate}
+                   "seed": args.seed, "certificate": args.certificate, "starts": args.starts}
     if args.eta_search:
         hi = args.eta_hi if args.eta_hi is not None else 100 * max(res.eta, 1e-12)
         es = eta_search(sc, design, eta_hi=hi, budget=args.budget, seed=args.seed,
                         jobs=args.jobs, duration=args.duration, first=res, properties=props,
-                        box=box)
+                        box=box, method=args.method, starts=args.starts)
         ef = es["eta_falsified"]
         es["ratio"] = (ef / eta_max) if (ef is not None and eta_max) else None
         extra["eta_search"] = es

@@ -30,9 +30,12 @@ from .properties import PROPERTIES, TOL
 from .run import Example, run_example
 from .signals import PiecewiseSignal
 from .strategies import Space, example_strategy
+from .worst_case import WORST_CASE_PROPERTIES, initial_states, worst_case_search
 
 CX_SCHEMA = "stmpc-verify/counterexample/1"
 SUMMARY_SCHEMA = "stmpc-verify/falsify/1"
+#: Search methods of ``falsify --method``.
+METHODS: tuple[str, ...] = ("random", "worst-case", "both")
 #: Replay agreement required of a counterexample (absolute, on the property's excess).
 REPLAY_TOL = 1e-9
 
@@ -48,6 +51,10 @@ class Search:
     found: dict[str, Any] | None = None
     seconds: float = 0.0
     seed: int = 0
+    #: Examples (random and worst-case replays) in which the property had an instance.
+    exercised: int = 0
+    #: The optimiser's starts (docs/evidence.md §7), ``None`` if it did not run.
+    worst_case: dict[str, Any] | None = None
 
 
 @dataclass
@@ -56,6 +63,7 @@ class FalsifyResult:
 
     eta: float
     searches: dict[str, Search] = field(default_factory=dict)
+    method: str = "both"
 
     @property
     def counterexamples(self) -> list[Search]:
@@ -81,9 +89,11 @@ def operating_box(quantities: dict[str, Any]) -> tuple[list[float], list[float]]
 
 def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], prop: str,
                     eta: float, budget: int, seed: int, duration: float | None,
-                    backend: str | None, box: tuple[list[float], list[float]] | None = None
-                    ) -> Search:
-    """Randomised search for a counterexample to ``prop`` (runs in a worker process)."""
+                    backend: str | None, box: tuple[list[float], list[float]] | None = None,
+                    method: str = "both", starts: int = 3) -> Search:
+    """Search for a counterexample to ``prop`` (runs in a worker process): the randomised
+    search, then (``method`` ``both`` or ``worst-case``, nothing found yet) the optimiser's
+    ``starts`` (:func:`stmpc_verify.evidence.worst_case.worst_case_search`)."""
     from hypothesis import HealthCheck, Phase, settings
     from hypothesis import find as hfind
     from hypothesis.errors import NoSuchExample
@@ -92,7 +102,7 @@ def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], 
     pb = build(sc)
     design = Design.from_data(design_data)
     dur = float(duration if duration is not None else sc.simulation.duration)
-    space = Space(pb, design, eta, dur, box=box)
+    space = Space(pb, design, eta, dur, box=box, near=np.asarray(sc.x0, float))
     out = Search(prop, seed=seed)
     tic = time.perf_counter()
 
@@ -109,6 +119,7 @@ def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], 
             out.rejected += 1  # bounded rejection: counts against the budget
             return False
         r = ex.evidence.results[prop]
+        out.exercised += int(r.instances > 0)
         if r.excess is not None and (out.best is None or r.excess > out.best):
             out.best = r.excess
         if out.examples % 10 == 0:
@@ -119,16 +130,50 @@ def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], 
     cfg = settings(max_examples=budget, database=None, deadline=None, derandomize=False,
                    phases=[Phase.generate, Phase.shrink],
                    suppress_health_check=list(HealthCheck))
-    try:
-        x0, sig = hfind(example_strategy(space), violates, settings=cfg,
-                        random=random.Random(seed))
-    except NoSuchExample:
-        out.seconds = time.perf_counter() - tic
-        return out
-    ex = run_example(pb, design, x0, sig, duration=dur, backend=backend)
-    out.found = counterexample_data(sc, design, ex, prop, seed, dur, ex.result.summary["backend"])
+    if method in ("random", "both"):
+        try:
+            x0, sig = hfind(example_strategy(space), violates, settings=cfg,
+                            random=random.Random(seed))
+        except NoSuchExample:
+            pass
+        else:
+            ex = run_example(pb, design, x0, sig, duration=dur, backend=backend)
+            out.found = counterexample_data(sc, design, ex, prop, seed, dur,
+                                            ex.result.summary["backend"])
+            out.found["method"] = "random"
+    if out.found is None and method in ("worst-case", "both") \
+            and prop in WORST_CASE_PROPERTIES and starts > 0:
+        _worst_case(sc, pb, design, prop, eta, starts, seed, dur, backend, box, out)
     out.seconds = time.perf_counter() - tic
     return out
+
+
+def _worst_case(sc: Scenario, pb: Problem, design: Design, prop: str, eta: float, starts: int,
+                seed: int, dur: float, backend: str | None,
+                box: tuple[list[float], list[float]] | None, out: Search) -> None:
+    """The optimiser's starts for ``prop``; a counterexample only if the replay violates it."""
+    x0s = initial_states(pb, design, prop, np.asarray(sc.x0, float), box)
+    res = worst_case_search(pb, design, prop, eta, x0s, starts, seed, dur, backend)
+    for r in res:
+        if r.replayed is not None:
+            out.exercised += 1
+    best_p = max((r.predicted for r in res), default=None)
+    best_r = max((r.replayed for r in res if r.replayed is not None), default=None)
+    out.worst_case = {"starts": len(res), "seed": int(seed), "best_predicted_excess": best_p,
+                      "best_replayed_excess": best_r,
+                      "runs": [r.to_data() for r in res]}
+    hit = next((r for r in res if r.example is not None
+                and r.example.evidence.results[prop].violated), None)
+    if best_r is not None and (out.best is None or best_r > out.best):
+        out.best = best_r
+    if hit is None:
+        return
+    assert hit.signal is not None and hit.example is not None
+    ex = run_example(pb, design, hit.example.x0, hit.signal, duration=dur, backend=backend)
+    out.found = counterexample_data(sc, design, ex, prop, seed, dur,
+                                    ex.result.summary["backend"])
+    out.found.update(method="worst-case", predicted_excess=hit.predicted,
+                     replayed_excess=out.found["excess"], target=hit.to_data())
 
 
 def counterexample_data(sc: Scenario, design: Design, ex: Example, prop: str, seed: int,
@@ -145,7 +190,8 @@ def counterexample_data(sc: Scenario, design: Design, ex: Example, prop: str, se
 def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, budget: int = 50,
             seed: int = 0, jobs: int = -1, duration: float | None = None,
             backend: str | None = None, properties: tuple[str, ...] = PROPERTIES,
-            box: tuple[list[float], list[float]] | None = None) -> FalsifyResult:
+            box: tuple[list[float], list[float]] | None = None, method: str = "both",
+            starts: int = 3) -> FalsifyResult:
     """Search counterexamples to each property in parallel (docs/evidence.md §3).
 
     Parameters
@@ -169,6 +215,11 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
     box : (lower, upper), optional
         Initial errors are clipped into this box (the certificate's Lipschitz operating set,
         :func:`operating_box`): the certificate claims nothing outside it.
+    method : {"random", "worst-case", "both"}
+        The randomised search, the optimisation-based worst case (P1, P2, P5;
+        docs/evidence.md §7), or both (the worst case where the random search found nothing).
+    starts : int
+        Optimiser starts per property (worst case).
 
     Returns
     -------
@@ -183,23 +234,29 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
 
     if budget < 1:
         raise ScenarioError("budget", f"must be an integer >= 1, got {budget}")
+    if method not in METHODS:
+        raise ScenarioError("--method", f"expected one of {', '.join(METHODS)}, got {method!r}")
+    if starts < 0:
+        raise ScenarioError("--starts", f"must be an integer >= 0, got {starts}")
     e = design.eta if eta is None else float(eta)
     if not math.isfinite(e) or e < 0:
         raise ScenarioError("eta", f"must be a finite number >= 0, got {eta}")
     # one child per property of PROPERTIES, so a property's seed does not depend on the subset
     children = np.random.SeedSequence(seed).spawn(len(PROPERTIES))
     seeds = [int(children[PROPERTIES.index(p)].generate_state(1)[0]) for p in properties]
-    args = [(scenario.to_data(), design.to_data(), p, e, budget, s, duration, backend, box)
-            for p, s in zip(properties, seeds, strict=True)]
+    args = [(scenario.to_data(), design.to_data(), p, e, budget, s, duration, backend, box,
+             method, starts) for p, s in zip(properties, seeds, strict=True)]
     if jobs == 1 or len(args) == 1:
         found = [search_property(*a) for a in args]
     else:
         found = Parallel(n_jobs=jobs, backend="loky")(delayed(search_property)(*a) for a in args)
-    res = FalsifyResult(e, {s.prop: s for s in found})
+    res = FalsifyResult(e, {s.prop: s for s in found}, method)
     for s in found:
-        print(f"falsify {s.prop}: {s.examples} examples ({s.rejected} rejected), best excess "
-              f"{s.best}, {'COUNTEREXAMPLE' if s.found else 'none found'} ({s.seconds:.1f} s)",
-              file=sys.stderr, flush=True)
+        wc = "" if s.worst_case is None else f", {s.worst_case['starts']} worst-case starts"
+        print(f"falsify {s.prop}: {s.examples} examples ({s.rejected} rejected){wc}, "
+              f"exercised in {s.exercised}, best excess {s.best}, "
+              f"{'COUNTEREXAMPLE (' + s.found['method'] + ')' if s.found else 'none found'} "
+              f"({s.seconds:.1f} s)", file=sys.stderr, flush=True)
     return res
 
 
@@ -213,14 +270,19 @@ def write_results(res: FalsifyResult, out: Path, scenario: Scenario, extra: dict
         atomic_write_json(path, s.found)
         files.append(path.name)
     summary = {"schema": SUMMARY_SCHEMA, "scenario": scenario.name,
-               "scenario_sha256": scenario.sha256(), "eta": res.eta,
-               "properties": {p: {"examples": s.examples, "rejected": s.rejected,
-                                  "best_excess": s.best, "counterexample": s.found is not None,
-                                  "seed": s.seed, "seconds": s.seconds}
-                              for p, s in res.searches.items()},
+               "scenario_sha256": scenario.sha256(), "eta": res.eta, "method": res.method,
+               "properties": {p: search_data(s) for p, s in res.searches.items()},
                "counterexamples": files, **extra}
     atomic_write_json(out / "falsify.json", summary)
     return summary
+
+
+def search_data(s: Search) -> dict[str, Any]:
+    """Plain data of one property's search (``falsify.json``, the certificate's evidence)."""
+    return {"examples": s.examples, "rejected": s.rejected, "exercised": s.exercised,
+            "best_excess": s.best, "counterexample": s.found is not None,
+            "method": None if s.found is None else s.found.get("method"),
+            "seed": s.seed, "seconds": round(s.seconds, 3), "worst_case": s.worst_case}
 
 
 def replay(path: str | Path, scenario: Scenario | None = None
@@ -273,7 +335,8 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
                jobs: int, iterations: int = 6, duration: float | None = None,
                first: FalsifyResult | None = None,
                properties: tuple[str, ...] = PROPERTIES,
-               box: tuple[list[float], list[float]] | None = None) -> dict[str, Any]:
+               box: tuple[list[float], list[float]] | None = None, method: str = "both",
+               starts: int = 3) -> dict[str, Any]:
     """Smallest ``eta`` at which the falsifier finds a counterexample within ``budget``
     (docs/evidence.md §4): bisection in ``log eta`` between the design's ``eta`` and ``eta_hi``
     (doubled, at most 8 times, until a counterexample is found).
@@ -283,7 +346,7 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
     scenario, design : Scenario, Design
     eta_hi : float
         First upper end.
-    budget, seed, jobs, duration, properties, box
+    budget, seed, jobs, duration, properties, box, method, starts
         As in :func:`falsify`.
     iterations : int
         Bisection steps after bracketing.
@@ -304,8 +367,11 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
             r = first
         else:
             r = falsify(scenario, design, eta=e, budget=budget, seed=seed, jobs=jobs,
-                        duration=duration, properties=properties, box=box)
+                        duration=duration, properties=properties, box=box, method=method,
+                        starts=starts)
         steps.append({"eta": e, "counterexamples": [s.prop for s in r.counterexamples],
+                      "methods": {s.prop: s.found["method"] for s in r.counterexamples
+                                  if s.found is not None},
                       "details": {s.prop: s.found["detail"] for s in r.counterexamples
                                   if s.found is not None}})
         return bool(r.counterexamples)

@@ -3,7 +3,7 @@ admissible signal and evaluate P1-P5 (docs/evidence.md §1)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,6 +22,8 @@ class Example:
     signal: PiecewiseSignal
     result: SimResult
     evidence: RunEvidence
+    #: The controller's inspection trace of the run (solves, samples; ``simulate(trace=)``).
+    trace: list = field(default_factory=list)
 
 
 def run_example(problem: Problem, design: Design, x0: np.ndarray, signal: PiecewiseSignal,
@@ -56,4 +58,4 @@ def run_example(problem: Problem, design: Design, x0: np.ndarray, signal: Piecew
                    backend=backend, x0=np.asarray(x0, float), disturbance=signal, trace=trace)
     be = res.summary["backend"]
     ev = check_run(problem, res.design, res, trace, backend=be, properties=properties)
-    return Example(np.asarray(x0, float), signal, res, ev)
+    return Example(np.asarray(x0, float), signal, res, ev, trace)

@@ -29,6 +29,9 @@ class Space:
     duration: float
     rho_max: float = 6.0
     box: tuple[list[float], list[float]] | None = None
+    #: The scenario's initial state: when it lies outside ``X_r``, initial states are also
+    #: drawn near it (docs/evidence.md §2); draws where the hard OCP is infeasible are rejected.
+    near: np.ndarray | None = None
 
 
 def initial_state(space: Space, rho: float, direction: np.ndarray) -> np.ndarray:
@@ -47,12 +50,43 @@ def initial_state(space: Space, rho: float, direction: np.ndarray) -> np.ndarray
     return xd0 + xe
 
 
+def near_state(space: Space, scale: float, direction: np.ndarray,
+               spread: float = 0.1) -> np.ndarray | None:
+    """``x0 = x_d(0) + T^T (scale e_0 + spread ||e_0||_P u)`` near the scenario's initial
+    error ``e_0`` (``u`` along ``direction`` with ``||u||_P = 1``), clipped into the box;
+    ``None`` when the scenario's ``x0`` is inside ``X_r`` (nothing to draw near)."""
+    pb, d = space.problem, space.design
+    if space.near is None:
+        return None
+    xd0 = np.asarray(pb.reference.state(0.0), float).ravel()
+    T = d.frame_matrix(pb, xd0)
+    e0 = T @ pb.errors.error(np.asarray(space.near, float), xd0)
+    n0 = float(np.sqrt(max(e0 @ d.P @ e0, 0.0)))
+    if n0 <= d.r:
+        return None
+    v = np.asarray(direction, float)
+    nv = float(np.sqrt(max(v @ d.P @ v, 0.0)))
+    u = v / nv if nv > 0 else np.zeros_like(v)
+    xe = T.T @ (scale * e0 + spread * n0 * u)
+    if space.box is not None:
+        xe = np.clip(xe, space.box[0], space.box[1])
+    return xd0 + xe
+
+
 def x0_strategy(space: Space) -> st.SearchStrategy[np.ndarray]:
+    """Initial states outside ``X_r`` (drawn first), inside it, near its boundary and, when
+    the scenario's ``x0`` is outside ``X_r``, near that ``x0`` (scaled by ``[0.5, 1]``, spread
+    10 %; these exercise the OCP path, P1 and P3, on designs certified for that start). The
+    hard OCP may be infeasible at a draw: the caller rejects it (bounded)."""
     nx = space.problem.model.nx
     unit = st.floats(-1.0, 1.0, allow_nan=False)
+    vec = st.lists(unit, min_size=nx, max_size=nx)
     rho = st.one_of(st.floats(1.05, space.rho_max), st.floats(0.0, 1.0), st.floats(0.9, 1.0))
-    return st.builds(lambda rho, v: initial_state(space, rho, np.array(v)),
-                     rho, st.lists(unit, min_size=nx, max_size=nx))
+    ball = st.builds(lambda rho, v: initial_state(space, rho, np.array(v)), rho, vec)
+    if near_state(space, 1.0, np.zeros(nx)) is None:
+        return ball
+    near = st.builds(lambda s, v: near_state(space, s, np.array(v)), st.floats(0.5, 1.0), vec)
+    return st.one_of(near, ball)
 
 
 def signal_strategy(space: Space) -> st.SearchStrategy[PiecewiseSignal]:
