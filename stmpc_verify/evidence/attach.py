@@ -26,6 +26,8 @@ METHOD = ("falsifier: hypothesis search (one find per property, shrinking) over 
 #: 12 certificates and every probe of the eta search; each start is one IPOPT solve and one
 #: closed-loop replay).
 ATTACH_STARTS = 2
+#: ... and per property in each probe of the eta search (it probes about 8 etas).
+ATTACH_SEARCH_STARTS = 1
 
 
 def evidence_section(res: FalsifyResult, *, budget: int, seed: int, eta_max: float | None,
@@ -56,7 +58,8 @@ def evidence_section(res: FalsifyResult, *, budget: int, seed: int, eta_max: flo
 def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1,
            search_eta: bool = False, eta_hi: float | None = None,
            out_dir: str | Path | None = None, duration: float | None = None,
-           method: str = "both", starts: int = ATTACH_STARTS) -> Certificate:
+           method: str = "both", starts: int = ATTACH_STARTS,
+           search_starts: int = ATTACH_SEARCH_STARTS) -> Certificate:
     """A copy of ``cert`` with its ``evidence`` section and the re-decided verdict.
 
     Parameters
@@ -79,7 +82,11 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
     method : {"random", "worst-case", "both"}
         Search method (docs/evidence.md §7).
     starts : int
-        Worst-case optimiser starts per property.
+        Worst-case optimiser starts per property at the certified ``eta`` (the probe that
+        decides the verdict).
+    search_starts : int
+        Worst-case starts per property in the other probes of the eta search (bounds the
+        audit's cost).
 
     Returns
     -------
@@ -98,7 +105,8 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
         hi = eta_hi if eta_hi is not None else 100 * max(design.eta, 1e-12)
         search = eta_search(sc, design, eta_hi=hi, budget=budget, seed=seed, jobs=jobs,
                             duration=duration, first=res, box=box,
-                            properties=STATE_PROPERTIES, method=method, starts=starts)
+                            properties=STATE_PROPERTIES, method=method,
+                            starts=search_starts)
     files: list[str] = []
     if out_dir is not None:
         summary = write_results(res, Path(out_dir), sc, {"certificate": cert.name})

@@ -42,6 +42,8 @@ from .signals import PiecewiseSignal, zero
 WORST_CASE_PROPERTIES: tuple[str, ...] = ("P1", "P2", "P5")
 #: IPOPT iteration cap of one start (the result is only a proposal, replayed in any case).
 MAX_ITER = 60
+#: ``||e(0)||_P / r`` of the P1/P2 initial states when the scenario's ``x0`` is inside X_r.
+OUTSIDE_RHO = 2.0
 #: Terminal-phase window of P5 (control periods after the switch).
 P5_PERIODS = 10
 
@@ -370,8 +372,10 @@ def worst_case_search(pb: Problem, design: Design, prop: str, eta: float, x0s: l
     prop : {"P1", "P2", "P5"}
     eta : float
     x0s : list of arrays
-        Candidate initial states (the first: the scenario's); start ``i`` uses
-        ``x0s[i % len(x0s)]`` and a target of its nominal run drawn with the start's generator.
+        Candidate initial states (the first: the scenario's); the starts cycle through those
+        whose nominal run has a target: the first start of a state takes the target nearest
+        violation and the linearised maximiser, later ones a target and a point drawn with the
+        start's generator.
     starts : int
         Number of starts (each: one optimisation and one closed-loop replay).
     seed : int
@@ -395,29 +399,41 @@ def worst_case_search(pb: Problem, design: Design, prop: str, eta: float, x0s: l
         raise ScenarioError("--method", f"the worst case targets {WORST_CASE_PROPERTIES}, "
                             f"not {prop}")
     gens = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(starts)]
-    runs: dict[int, tuple[Example, list[Target]]] = {}
-    out: list[StartResult] = []
-    for i in range(starts):
-        k = i % len(x0s)
+    runs: dict[int, tuple[Example | None, list[Target]]] = {}
+
+    def run_of(k: int) -> tuple[Example | None, list[Target]]:
         if k not in runs:
             try:
                 ex0 = nominal(pb, design, x0s[k], eta, duration, backend)
             except ScenarioError:
-                runs[k] = (None, [])  # type: ignore[assignment]
+                runs[k] = (None, [])
             else:
                 runs[k] = (ex0, targets(pb, design, ex0, prop))
-        ex0, tgs = runs[k]
-        if not tgs:
-            continue
+        return runs[k]
+
+    out: list[StartResult] = []
+    k = -1
+    for i in range(starts):
+        # the next initial state whose nominal run has a target (cycling; none: stop)
+        for _ in range(len(x0s)):
+            k = (k + 1) % len(x0s)
+            ex0, tgs = run_of(k)
+            if tgs:
+                break
+        else:
+            break
+        assert ex0 is not None
+        first = all(r.example is None or not np.array_equal(r.example.x0, x0s[k])
+                    for r in out)
         rng = gens[i]
-        if i >= len(x0s):
+        if not first:
             tg = tgs[int(rng.integers(len(tgs)))]
         elif prop == "P5" and k >= 1:  # an input-worst start state: push that input further
             tg = next((t for t in tgs if t.mode == "input" and t.node == (k - 1) // 2
                        and t.sign == (1.0 if (k - 1) % 2 == 0 else -1.0)), tgs[0])
         else:
             tg = _best_nominal(tgs, ex0, pb, design)
-        sig, pred, status = optimise(pb, design, ex0, tg, eta, rng, first=i < len(x0s))
+        sig, pred, status = optimise(pb, design, ex0, tg, eta, rng, first=first)
         ex = run_example(pb, design, x0s[k], sig, duration=duration, backend=backend,
                          properties=(prop,))
         rep = ex.evidence.results[prop]
@@ -467,16 +483,28 @@ def _p2_direction(pb: Problem, design: Design, xd: np.ndarray) -> np.ndarray:
 def initial_states(pb: Problem, design: Design, prop: str, x0: np.ndarray,
                    box: tuple[list[float], list[float]] | None = None,
                    rho: float = 0.99) -> list[np.ndarray]:
-    """The optimiser's initial states: the scenario's ``x0`` and, for P5, the states on
+    """The optimiser's initial states: the scenario's ``x0`` (for P1 and P2, when it is inside
+    ``X_r`` and so solves no OCP, followed by states at ``2 r`` along the eigenvectors of ``P``,
+    stiffest first); for P5 followed by the states on
     ``rho`` times the boundary of ``X_r`` where ``tau_d + kappa`` is closest to each input
     bound (``e = +-rho r P^{-1} k_i / ||k_i||_{P^{-1}}``, ``k_i`` the i-th row of ``K``;
     the first-order worst case of H4), clipped into the certificate's box."""
     out = [np.asarray(x0, float)]
-    if prop != "P5":
-        return out
     xd0 = np.asarray(pb.reference.state(0.0), float).ravel()
-    Pinv = np.linalg.inv(design.P)
     T = design.frame_matrix(pb, xd0)
+    if prop != "P5":
+        e0 = T @ pb.errors.error(out[0], xd0)
+        if float(e0 @ design.P @ e0) > design.r ** 2:
+            return out
+        # x0 inside X_r solves no OCP: start outside, at 2 r along P's eigenvectors
+        _, vecs = np.linalg.eigh(design.P)
+        for v in vecs.T[::-1]:
+            xe = T.T @ (OUTSIDE_RHO * design.r * v / math.sqrt(float(v @ design.P @ v)))
+            if box is not None:
+                xe = np.clip(xe, box[0], box[1])
+            out.append(xd0 + xe)
+        return out
+    Pinv = np.linalg.inv(design.P)
     for k in design.K:
         v = Pinv @ k
         nv = math.sqrt(max(float(k @ v), 1e-300))

@@ -57,7 +57,9 @@ def test_replay_on_another_scenario_is_bad_input(found) -> None:  # noqa: ANN001
 @pytest.mark.parametrize("args,field", [(("--budget", "0"), "--budget"),
                                         (("--eta", "-1"), "--eta"),
                                         (("--jobs", "0"), "--jobs"),
-                                        (("--properties", "P9"), "--properties")])
+                                        (("--properties", "P9"), "--properties"),
+                                        (("--starts", "-1"), "--starts"),
+                                        (("--method", "gradient"), "--method")])
 def test_bad_input(args: tuple[str, ...], field: str) -> None:
     res = run_cli("falsify", TOY, *args)
     assert res.returncode == 2 and field in res.stderr and "Traceback" not in res.stderr

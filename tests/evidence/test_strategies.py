@@ -36,3 +36,38 @@ def test_examples_are_admissible(toy) -> None:  # noqa: ANN001
         assert np.all(np.linalg.norm(G @ sig(grid), axis=0) <= 0.02 * (1 + 1e-12))
 
     check()
+
+
+def test_near_x0_draws_exercise_P1_and_P3_on_the_reach_design() -> None:
+    """paper-case1-reach starts outside X_r: a draw near its x0 (90 % of the offset, 10 %
+    spread) under a constant worst-direction current makes several hard solves, so P1 and P3
+    are exercised (and hold: the design is certified)."""
+    import json
+
+    from stmpc_verify.evidence import signals
+    from stmpc_verify.evidence.falsify import operating_box, precondition_holds
+    from stmpc_verify.evidence.run import run_example
+    from stmpc_verify.evidence.strategies import Space, near_state
+    from tests.property.conftest import ROOT, auv_design
+
+    sc, pb, d, verdict = auv_design("paper-case1-reach")
+    box = operating_box(json.loads((ROOT / "certificates" / "paper-case1-reach.json")
+                                   .read_text())["quantities"])
+    space = Space(pb, d, d.eta, 1.0, box=box, near=np.asarray(sc.x0, float))
+    assert np.allclose(near_state(space, 1.0, np.zeros(pb.model.nx)), sc.x0, atol=1e-12)
+    x0 = near_state(space, 0.9, 0.3 * np.ones(pb.model.nx))
+    sig = signals.bang_bang(pb.model.G, d.P, d.eta, np.array([0.0]), np.array([1.0]))
+    ex = run_example(pb, d, x0, sig, duration=1.0)
+    assert precondition_holds(ex) and ex.result.summary["ocp_solves"] >= 3
+    res = ex.evidence.results
+    assert res["P1"].instances >= 2 and res["P3"].instances >= 2
+    if verdict == "certified":
+        assert not ex.evidence.violated()
+
+
+def test_no_near_draws_when_x0_is_inside_X_r(toy) -> None:  # noqa: ANN001
+    from stmpc_verify.evidence.strategies import Space, near_state
+
+    _sc, pb, d = toy
+    xd0 = np.asarray(pb.reference.state(0.0), float).ravel()
+    assert near_state(Space(pb, d, d.eta, 1.0, near=xd0), 1.0, np.ones(4)) is None
