@@ -69,3 +69,24 @@ def test_evidence_section_validates_and_renders(tmp_path: Path) -> None:
         assert "evidence" in str(exc)
     else:
         raise AssertionError("a budget of 0 must not validate")
+
+
+def test_worst_case_counterexample_renders_with_both_excesses(tmp_path: Path) -> None:
+    c = _cert()
+    res = _result(True)
+    s = res.searches["P2"]
+    assert s.found is not None
+    s.found.update(method="worst-case", predicted_excess=0.012)
+    s.exercised = 7
+    s.worst_case = {"starts": 2, "seed": 3, "best_predicted_excess": 0.012,
+                    "best_replayed_excess": 0.01, "runs": []}
+    ev = evidence_section(res, budget=7, seed=0, eta_max=4e-4, duration=3.0,
+                          files=["cx-P2-0.json"])
+    assert ev["counterexamples"][0]["method"] == "worst-case"
+    assert ev["properties"]["P2"]["exercised"] == 7
+    data = c.to_data()
+    data.update(evidence=ev)
+    validate_certificate_data(data)
+    render_report(Certificate.from_data(data), tmp_path)
+    md = (tmp_path / "index.md").read_text()
+    assert "yes (worst-case)" in md and "predicted excess 0.012" in md
