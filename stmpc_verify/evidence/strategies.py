@@ -75,7 +75,8 @@ def near_state(space: Space, scale: float, direction: np.ndarray,
 
 def x0_strategy(space: Space) -> st.SearchStrategy[np.ndarray]:
     """Initial states outside ``X_r`` (drawn first), inside it, near its boundary and, when
-    the scenario's ``x0`` is outside ``X_r``, near that ``x0`` (scaled by ``[0.5, 1]``, spread
+    the scenario's ``x0`` is outside ``X_r``, near that ``x0`` (scaled by ``[lo, 1]``,
+    ``lo = max(0.5, 1.05 r / ||e_0||_P)`` so the scaled state stays outside ``X_r``, spread
     10 %; these exercise the OCP path, P1 and P3, on designs certified for that start). The
     hard OCP may be infeasible at a draw: the caller rejects it (bounded)."""
     nx = space.problem.model.nx
@@ -83,9 +84,14 @@ def x0_strategy(space: Space) -> st.SearchStrategy[np.ndarray]:
     vec = st.lists(unit, min_size=nx, max_size=nx)
     rho = st.one_of(st.floats(1.05, space.rho_max), st.floats(0.0, 1.0), st.floats(0.9, 1.0))
     ball = st.builds(lambda rho, v: initial_state(space, rho, np.array(v)), rho, vec)
-    if near_state(space, 1.0, np.zeros(nx)) is None:
+    x_near = near_state(space, 1.0, np.zeros(nx))
+    if x_near is None:
         return ball
-    near = st.builds(lambda s, v: near_state(space, s, np.array(v)), st.floats(0.5, 1.0), vec)
+    pb, d = space.problem, space.design
+    xd0 = np.asarray(pb.reference.state(0.0), float).ravel()
+    e0 = d.to_frame(pb, pb.errors.error(np.asarray(space.near, float), xd0), xd0)
+    lo = min(1.0, max(0.5, 1.05 * d.r / float(np.sqrt(e0 @ d.P @ e0))))  # stay outside X_r
+    near = st.builds(lambda s, v: near_state(space, s, np.array(v)), st.floats(lo, 1.0), vec)
     return st.one_of(near, ball)
 
 
