@@ -71,7 +71,8 @@ def test_evidence_section_validates_and_renders(tmp_path: Path) -> None:
         raise AssertionError("a budget of 0 must not validate")
 
 
-def test_worst_case_counterexample_renders_with_both_excesses(tmp_path: Path) -> None:
+def test_worst_case_counterexample_renders_with_both_excesses(tmp_path: Path,
+                                                             monkeypatch) -> None:  # noqa: ANN001
     c = _cert()
     res = _result(True)
     s = res.searches["P2"]
@@ -87,6 +88,10 @@ def test_worst_case_counterexample_renders_with_both_excesses(tmp_path: Path) ->
     data = c.to_data()
     data.update(evidence=ev)
     validate_certificate_data(data)
+    import stmpc_verify.report as report_mod
+
+    monkeypatch.setattr(report_mod, "all_figures", lambda cert, names: {})  # text only
     render_report(Certificate.from_data(data), tmp_path)
-    md = (tmp_path / "index.md").read_text()
-    assert "yes (worst-case)" in md and "predicted excess 0.012" in md
+    for page in ("index.md", "index.html"):
+        text = (tmp_path / page).read_text()
+        assert "yes (worst-case)" in text and "predicted excess 0.012" in text, page
