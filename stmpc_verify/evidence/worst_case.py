@@ -19,6 +19,9 @@ optimiser only **proposes** a disturbance: a counterexample counts only if the f
 replay (:func:`stmpc_verify.evidence.run.run_example`, the same simulation and property checks
 as the random search) violates the property; both the predicted and the replayed excess are
 recorded.
+
+(Over 400 lines: the three targets' symbolic transcriptions, the starts and the proposal /
+replay bookkeeping share one Opti builder and are read together against docs/evidence.md §7.)
 """
 
 from __future__ import annotations
