@@ -90,10 +90,12 @@ def operating_box(quantities: dict[str, Any]) -> tuple[list[float], list[float]]
 def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], prop: str,
                     eta: float, budget: int, seed: int, duration: float | None,
                     backend: str | None, box: tuple[list[float], list[float]] | None = None,
-                    method: str = "both", starts: int = 3) -> Search:
+                    method: str = "both", starts: int = 3, shrink: bool = True) -> Search:
     """Search for a counterexample to ``prop`` (runs in a worker process): the randomised
     search, then (``method`` ``both`` or ``worst-case``, nothing found yet) the optimiser's
-    ``starts`` (:func:`stmpc_verify.evidence.worst_case.worst_case_search`)."""
+    ``starts`` (:func:`stmpc_verify.evidence.worst_case.worst_case_search`). ``shrink=False``
+    skips hypothesis's shrinking: the first violating example is kept (it is still replayed
+    and violates the property); the eta search's probes only need to know whether one exists."""
     from hypothesis import HealthCheck, Phase, settings
     from hypothesis import find as hfind
     from hypothesis.errors import NoSuchExample
@@ -128,7 +130,7 @@ def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], 
         return r.violated
 
     cfg = settings(max_examples=budget, database=None, deadline=None, derandomize=False,
-                   phases=[Phase.generate, Phase.shrink],
+                   phases=[Phase.generate, Phase.shrink] if shrink else [Phase.generate],
                    suppress_health_check=list(HealthCheck))
     if method in ("random", "both"):
         try:
@@ -191,7 +193,7 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
             seed: int = 0, jobs: int = -1, duration: float | None = None,
             backend: str | None = None, properties: tuple[str, ...] = PROPERTIES,
             box: tuple[list[float], list[float]] | None = None, method: str = "both",
-            starts: int = 3) -> FalsifyResult:
+            starts: int = 3, shrink: bool = True) -> FalsifyResult:
     """Search counterexamples to each property in parallel (docs/evidence.md §3).
 
     Parameters
@@ -220,6 +222,9 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
         docs/evidence.md §7), or both (the worst case where the random search found nothing).
     starts : int
         Optimiser starts per property (worst case).
+    shrink : bool
+        Shrink what the random search finds (default); ``False`` keeps the first violating
+        example (used by the probes of :func:`eta_search`, which only ask whether one exists).
 
     Returns
     -------
@@ -245,7 +250,7 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
     children = np.random.SeedSequence(seed).spawn(len(PROPERTIES))
     seeds = [int(children[PROPERTIES.index(p)].generate_state(1)[0]) for p in properties]
     args = [(scenario.to_data(), design.to_data(), p, e, budget, s, duration, backend, box,
-             method, starts) for p, s in zip(properties, seeds, strict=True)]
+             method, starts, shrink) for p, s in zip(properties, seeds, strict=True)]
     if jobs == 1 or len(args) == 1:
         found = [search_property(*a) for a in args]
     else:
@@ -368,7 +373,7 @@ def eta_search(scenario: Scenario, design: Design, *, eta_hi: float, budget: int
         else:
             r = falsify(scenario, design, eta=e, budget=budget, seed=seed, jobs=jobs,
                         duration=duration, properties=properties, box=box, method=method,
-                        starts=starts)
+                        starts=starts, shrink=False)
         steps.append({"eta": e, "counterexamples": [s.prop for s in r.counterexamples],
                       "methods": {s.prop: s.found["method"] for s in r.counterexamples
                                   if s.found is not None},

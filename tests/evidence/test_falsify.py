@@ -63,3 +63,49 @@ def test_replay_on_another_scenario_is_bad_input(found) -> None:  # noqa: ANN001
 def test_bad_input(args: tuple[str, ...], field: str) -> None:
     res = run_cli("falsify", TOY, *args)
     assert res.returncode == 2 and field in res.stderr and "Traceback" not in res.stderr
+
+
+def _toy():  # noqa: ANN202
+    from stmpc_verify.offline.design import design_from_scenario
+    from stmpc_verify.problem import build
+    from stmpc_verify.scenario import load_scenario
+
+    sc = load_scenario(TOY)
+    pb = build(sc)
+    return sc, design_from_scenario(pb)
+
+
+def test_unshrunk_search_finds_the_same_replayed_violation() -> None:
+    """``shrink=False`` (the eta search's probes) keeps hypothesis's first violating example:
+    the same properties are refuted as with shrinking, and the kept example violates."""
+    from stmpc_verify.evidence.falsify import falsify
+
+    sc, des = _toy()
+    kw = dict(eta=0.5, budget=3, seed=4, jobs=1, duration=1.0, properties=("P2r",),
+              method="random")
+    shrunk = falsify(sc, des, shrink=True, **kw)
+    first = falsify(sc, des, shrink=False, **kw)
+    assert [s.prop for s in shrunk.counterexamples] == ["P2r"]
+    assert [s.prop for s in first.counterexamples] == ["P2r"]
+    found = first.searches["P2r"].found
+    assert found["excess"] > found["tolerance"]
+
+
+def test_eta_search_probes_do_not_shrink(monkeypatch: pytest.MonkeyPatch) -> None:
+    import stmpc_verify.evidence.falsify as fz
+
+    sc, des = _toy()
+    seen: list[bool] = []
+
+    def fake(scenario, design, **kw):  # noqa: ANN001,ANN003,ANN202
+        seen.append(kw["shrink"])
+        s = fz.Search("P2", examples=1, best=1.0 if kw["eta"] > 0.1 else -1.0, seed=0)
+        if kw["eta"] > 0.1:
+            s.found = {"method": "random", "detail": "x"}
+        return fz.FalsifyResult(kw["eta"], {"P2": s}, "random")
+
+    monkeypatch.setattr(fz, "falsify", fake)
+    es = fz.eta_search(sc, des, eta_hi=1.0, budget=1, seed=0, jobs=1, iterations=3,
+                       properties=("P2",), method="random")
+    assert seen and not any(seen)
+    assert 0.1 < es["eta_falsified"] <= 1.0
