@@ -20,6 +20,11 @@ AUDIT_CASES = ("paper-case1", "paper-case2")
 #: The falsifier's evidence for every shipped certificate (docs/evidence.md §4): examples per
 #: property, run length (s) and the top of the eta search.
 EVIDENCE_BUDGET, EVIDENCE_DURATION, EVIDENCE_ETA_HI = 5, 4.0, 1.0
+#: Worst-case optimiser starts in the probes of the eta search above the certified eta: none
+#: (the randomised search alone; the probe at the certified eta, which decides the verdict,
+#: keeps the worst case). On the shipped designs the worst case never lowered eta_falsified
+#: (docs/evidence.md §7) and with it the audit took over 20 min per design.
+EVIDENCE_SEARCH_STARTS = 0
 #: Further built-in scenarios of each case, certified as they are (``<case><suffix>``).
 AUDIT_EXTRA_SUFFIXES = ("-reach",)
 
@@ -133,8 +138,8 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
             from ..evidence.attach import attach
 
             cert = attach(cert, evidence_budget, jobs=-1, duration=EVIDENCE_DURATION,
-                          search_eta=True, eta_hi=max(100 * float(cert.quantities["eta"]),
-                                                      EVIDENCE_ETA_HI),
+                          search_eta=True, search_starts=EVIDENCE_SEARCH_STARTS,
+                          eta_hi=max(100 * float(cert.quantities["eta"]), EVIDENCE_ETA_HI),
                           out_dir=Path(report_dir) / sc.name / "evidence")
         write_outputs(cert, json_dir, report_dir)
         done[sc.name] = cert

@@ -103,10 +103,13 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
     search = None
     if search_eta:
         hi = eta_hi if eta_hi is not None else 100 * max(design.eta, 1e-12)
+        # without optimiser starts the probes are the randomised search alone: say so
+        search_method = method if search_starts > 0 else "random"
         search = eta_search(sc, design, eta_hi=hi, budget=budget, seed=seed, jobs=jobs,
                             duration=duration, first=res, box=box,
-                            properties=STATE_PROPERTIES, method=method,
+                            properties=STATE_PROPERTIES, method=search_method,
                             starts=search_starts)
+        search.update(method=search_method, starts=int(search_starts))
     files: list[str] = []
     if out_dir is not None:
         summary = write_results(res, Path(out_dir), sc, {"certificate": cert.name})

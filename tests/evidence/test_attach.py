@@ -95,3 +95,27 @@ def test_worst_case_counterexample_renders_with_both_excesses(tmp_path: Path,
     for page in ("index.md", "index.html"):
         text = (tmp_path / page).read_text()
         assert "yes (worst-case)" in text and "predicted excess 0.012" in text, page
+
+
+def test_eta_search_without_starts_is_recorded_as_random(monkeypatch) -> None:  # noqa: ANN001
+    """With ``search_starts=0`` (the audit) the eta search's probes are the randomised search
+    alone, and the evidence section says so; the probe at the certified eta keeps ``both``."""
+    import stmpc_verify.evidence.attach as at
+
+    calls: dict[str, object] = {}
+
+    def fake_falsify(sc, design, **kw):  # noqa: ANN001,ANN003,ANN202
+        calls["falsify"] = kw["method"]
+        return _result(False)
+
+    def fake_search(sc, design, **kw):  # noqa: ANN001,ANN003,ANN202
+        calls["search"] = (kw["method"], kw["starts"])
+        return {"eta_falsified": 0.3, "steps": []}
+
+    monkeypatch.setattr(at, "falsify", fake_falsify)
+    monkeypatch.setattr(at, "eta_search", fake_search)
+    c = at.attach(_cert(), 1, search_eta=True, search_starts=0)
+    assert calls == {"falsify": "both", "search": ("random", 0)}
+    assert c.evidence["eta_search"]["method"] == "random"
+    assert c.evidence["eta_search"]["starts"] == 0
+    assert c.evidence["search_method"] == "both"
