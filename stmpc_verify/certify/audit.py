@@ -23,7 +23,9 @@ EVIDENCE_BUDGET, EVIDENCE_DURATION, EVIDENCE_ETA_HI = 5, 4.0, 1.0
 #: Worst-case optimiser starts in the probes of the eta search above the certified eta: none
 #: (the randomised search alone; the probe at the certified eta, which decides the verdict,
 #: keeps the worst case). On the shipped designs the worst case never lowered eta_falsified
-#: (docs/evidence.md §7) and with it the audit took over 20 min per design.
+#: (docs/evidence.md §7) and with it the audit took over 20 min per design. The eta search
+#: runs for certified designs only (eta_falsified / eta_max is their conservatism); the others
+#: get the falsifier at their own eta (a counterexample there is their eta_falsified).
 EVIDENCE_SEARCH_STARTS = 0
 #: Further built-in scenarios of each case, certified as they are (``<case><suffix>``).
 AUDIT_EXTRA_SUFFIXES = ("-reach",)
@@ -138,7 +140,8 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
             from ..evidence.attach import attach
 
             cert = attach(cert, evidence_budget, jobs=-1, duration=EVIDENCE_DURATION,
-                          search_eta=True, search_starts=EVIDENCE_SEARCH_STARTS,
+                          search_eta=cert.verdict == "certified",
+                          search_starts=EVIDENCE_SEARCH_STARTS,
                           eta_hi=max(100 * float(cert.quantities["eta"]), EVIDENCE_ETA_HI),
                           out_dir=Path(report_dir) / sc.name / "evidence")
         write_outputs(cert, json_dir, report_dir)
