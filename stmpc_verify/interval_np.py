@@ -108,21 +108,29 @@ def _sub(x, y):  # noqa: ANN001,ANN202
     return _sum_lo(x[0], -y[1]), _sum_hi(x[1], -y[0])
 
 
+def _outward(p, exact):  # noqa: ANN001,ANN202
+    """Hull of the candidate products / quotients ``p``, each rounded outward unless it is
+    exact (a zero factor or dividend gives an exact 0: keeping it keeps the sign of a
+    product such as ``s c`` with ``s >= 0``, ``c < 0``)."""
+    lo = [np.where(e, q, _down(q)) for q, e in zip(p, exact, strict=True)]
+    hi = [np.where(e, q, _up(q)) for q, e in zip(p, exact, strict=True)]
+    return (np.minimum(np.minimum(lo[0], lo[1]), np.minimum(lo[2], lo[3])),
+            np.maximum(np.maximum(hi[0], hi[1]), np.maximum(hi[2], hi[3])))
+
+
 def _mul(x, y):  # noqa: ANN001,ANN202
     with np.errstate(invalid="ignore"):
         p = (x[0] * y[0], x[0] * y[1], x[1] * y[0], x[1] * y[1])
-    lo = np.minimum(np.minimum(p[0], p[1]), np.minimum(p[2], p[3]))
-    hi = np.maximum(np.maximum(p[0], p[1]), np.maximum(p[2], p[3]))
-    return _down(lo), _up(hi)
+    exact = [(a == 0) | (b == 0) for a in x for b in y]
+    return _outward(p, exact)
 
 
 def _div(x, y):  # noqa: ANN001,ANN202
     zero = (y[0] <= 0) & (y[1] >= 0)
     with np.errstate(all="ignore"):
         p = (x[0] / y[0], x[0] / y[1], x[1] / y[0], x[1] / y[1])
-    lo = np.minimum(np.minimum(p[0], p[1]), np.minimum(p[2], p[3]))
-    hi = np.maximum(np.maximum(p[0], p[1]), np.maximum(p[2], p[3]))
-    return np.where(zero, np.nan, _down(lo)), np.where(zero, np.nan, _up(hi))
+    lo, hi = _outward(p, [x[0] == 0] * 2 + [x[1] == 0] * 2)
+    return np.where(zero, np.nan, lo), np.where(zero, np.nan, hi)
 
 
 def _sq(x):  # noqa: ANN001,ANN202

@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 from .. import interval
+from ..interval_np import NumpyIntervalProgram
 from .system import TerminalSystem
 
 #: Time slabs per second of reference at the start of the branch and bound.
@@ -44,6 +45,10 @@ ZERO_BOX = 1e-9
 MAX_DEPTH = 40
 #: Extra enclosures per leaf that search the range ``S`` of the leaf (§4).
 SHRINK_PASSES = 4
+#: Leaves split per round of the branch and bound (docs/sound-region.md §6.1).
+BATCH = 256
+#: Boxes per call of the batched interval evaluator.
+CHUNK = 2048
 #: Non-smooth operations that break ``g in C^1`` (fabs is checked by §5, the others refused).
 _REFUSED = {ca.OP_SIGN: "sign", ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax",
             ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil", ca.OP_FMOD: "fmod"}
@@ -251,49 +256,6 @@ class _Leaf:
         return self.r < other.r
 
 
-def _crossing_jumps(prog: interval.IntervalProgram, leaf: _Leaf, S: float, a0: tuple,
-                    outs: list) -> tuple[float, float] | None:
-    """``(first, J)``: the smallest ``s`` at which a ``fabs`` argument can change sign on the
-    leaf with a nonzero jump of ``h''``, and the sum of the largest such jumps
-    (docs/sound-region.md §4); ``None`` if a ray may cross twice."""
-    (al, au), (dl, du), (ddl, ddu) = (tuple(x.ravel() for x in o) for o in outs[4:7])
-    a0l, a0u = a0
-    total, first = 0.0, S
-    for k in range(al.size - 1):
-        if not (al[k] <= 0.0 <= au[k]):
-            continue                                  # sign fixed on the leaf: no jump
-        if dl[k] == du[k] == 0.0 and ddl[k] == ddu[k] == 0.0:
-            continue                                  # constant along every ray
-        affine = ddl[k] == ddu[k] == 0.0
-        if a0l[k] == a0u[k] == 0.0 and affine:
-            s_lo, s_hi = 0.0, 0.0                    # a_k = s a_k': crosses at s = 0 only
-        elif dl[k] > 0.0 or du[k] < 0.0:
-            q = sorted((-a0l[k] / dl[k], -a0l[k] / du[k], -a0u[k] / dl[k], -a0u[k] / du[k]))
-            s_lo, s_hi = max(0.0, q[0] * (1 - 1e-12) - 1e-300), min(S, q[-1] * (1 + 1e-12))
-            if s_lo > s_hi:
-                continue
-        elif affine:
-            s_lo, s_hi = 0.0, S
-        else:
-            return None
-        res = prog([np.array([s_lo]), leaf.lo, np.array([leaf.t0])],
-                   [np.array([s_hi]), leaf.hi, np.array([leaf.t1])])
-        jl, ju = float(res[3][0].ravel()[k]), float(res[3][1].ravel()[k])
-        # h'' steps by +J_k where a_k increases through 0 and by -J_k where it decreases
-        if dl[k] > 0.0:
-            jk = max(0.0, ju)
-        elif du[k] < 0.0:
-            jk = max(0.0, -jl)
-        else:
-            jk = max(abs(jl), abs(ju))
-            if jk > 0.0:
-                leaf.hint = k
-        if jk > 0.0:
-            total += jk
-            first = min(first, s_lo)
-    return first, total
-
-
 def _order3(lam: float, C: float, jumps: tuple[float, float], S: float) -> float:
     """Largest ``rho <= S`` with ``rho^2 lam + rho^3 C / 6 (+ rho^2 J / 2 past the first
     crossing)`` negative on ``(0, rho]`` (docs/sound-region.md §4)."""
@@ -308,49 +270,6 @@ def _order3(lam: float, C: float, jumps: tuple[float, float], S: float) -> float
     if r0 <= s_cross:
         return r0
     return max(s_cross, root(lam + 0.5 * J))
-
-
-def _evaluate(prog: interval.IntervalProgram, lam: float, leaf: _Leaf,
-              r_target: float, tensor: Any = None) -> None:
-    """The radius a leaf certifies (docs/sound-region.md §4): order 3 with the quadratic part
-    bounded by ``lam`` and the jumps of ``h''``, or order 2. ``tensor(S, t0, t1)``, when given,
-    is a direction-free bound of the third derivative on the ball of radius ``S`` (§4)."""
-    S = r_target
-    best, how = 0.0, "none"
-    zero = prog([np.array([0.0]), leaf.lo, np.array([leaf.t0])],
-                [np.array([0.0]), leaf.hi, np.array([leaf.t1])])
-    a0 = (zero[4][0].ravel(), zero[4][1].ravel())
-    bad = np.inf
-    for _ in range(SHRINK_PASSES + 1):
-        outs, cont = prog.enclose_with_continuity(
-            [np.array([0.0]), leaf.lo, np.array([leaf.t0])],
-            [np.array([S]), leaf.hi, np.array([leaf.t1])])
-        s_ok, h = 0.0, "none"
-        if not bool(cont[0].all()):
-            h = "g-may-jump"   # atan2 on its cut: no bound (§5)
-        elif float(outs[1][1].max()) <= 0.0:
-            s_ok, h = S, "order-2"
-        else:
-            jumps = _crossing_jumps(prog, leaf, S, a0, outs)
-            if jumps is None:
-                h = "non-monotone-crossing"
-            else:
-                C = max(float(outs[2][1].max()), 0.0)
-                if tensor is not None:
-                    C = min(C, tensor(S, leaf.t0, leaf.t1))
-                s_ok, h = _order3(lam, C, jumps, S), "order-3"
-        if s_ok > best:
-            best, how = s_ok, h
-        elif best == 0.0:
-            how = h
-        if s_ok < S:
-            bad = min(bad, S)
-        if bad == np.inf or bad <= best * (1.0 + 1e-2):
-            break
-        # every S gives a valid radius; the enclosures shrink with S: try between the best
-        # proved radius and the smallest S that failed (a geometric search)
-        S = float(np.sqrt(max(best, 1e-3 * bad) * bad))
-    leaf.r, leaf.how = min(best, r_target), how
 
 
 def _splittable(leaf: _Leaf, fixed: int) -> bool:
@@ -407,12 +326,251 @@ def _split(leaf: _Leaf, fixed: int, t_scale: float,
             _Leaf(lo2, leaf.hi, leaf.t0, leaf.t1, leaf.depth + 1))
 
 
+class Enclosure:
+    """Batched interval enclosures of an ``SX`` function (docs/sound-region.md §6.1).
+
+    ``backend = "numpy"`` evaluates all boxes at once with
+    :class:`stmpc_verify.interval_np.NumpyIntervalProgram`; ``"mpmath"`` is the reference,
+    :class:`stmpc_verify.interval.IntervalProgram` box by box. A box on which an operation
+    leaves its domain is *failed*: its enclosure is ``[-inf, inf]`` and it is marked
+    discontinuous, so it can never prove anything.
+    """
+
+    def __init__(self, f: ca.Function, backend: str = "numpy") -> None:
+        if backend not in ("numpy", "mpmath"):
+            raise ValueError(f"backend must be 'numpy' or 'mpmath', got {backend!r}")
+        self.f, self.backend = f, backend
+        self._np = NumpyIntervalProgram(f) if backend == "numpy" else None
+        self._mp = interval.compile_interval(f) if backend == "mpmath" else None
+
+    def __call__(self, lo: list[np.ndarray], hi: list[np.ndarray]
+                 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray], np.ndarray]:
+        """Per output ``(L, U)`` of shape ``(n, rows, cols)``, per output the continuity flags,
+        and the failed boxes, for ``n`` boxes (``lo[i]``, ``hi[i]`` of shape ``(n, numel)``)."""
+        lo = [np.atleast_2d(np.asarray(a, float)) for a in lo]
+        hi = [np.atleast_2d(np.asarray(b, float)) for b in hi]
+        if self._np is not None:
+            outs, cont, failed = self._np.evaluate(lo, hi)
+        else:
+            outs, cont, failed = self._mpmath(lo, hi)
+        outs = [(L.copy(), U.copy()) for L, U in outs]
+        for (L, U), c in zip(outs, cont, strict=True):
+            bad = np.isnan(L) | np.isnan(U)
+            failed = failed | bad.reshape(bad.shape[0], -1).any(axis=1)
+        for (L, U), c in zip(outs, cont, strict=True):
+            L[failed], U[failed], c[failed] = -np.inf, np.inf, False
+        return outs, cont, failed
+
+    def _mpmath(self, lo: list[np.ndarray], hi: list[np.ndarray]) -> tuple:
+        n = lo[0].shape[0]
+        mp = self._mp
+        outs = [(np.full((n, r, c), np.nan), np.full((n, r, c), np.nan)) for r, c in
+                mp.out_shapes]
+        cont = [np.zeros((n, r, c), bool) for r, c in mp.out_shapes]
+        failed = np.zeros(n, bool)
+        for b in range(n):
+            try:
+                res, cb = mp.enclose_with_continuity([a[b] for a in lo], [a[b] for a in hi])
+            except interval.IntervalDomainError:
+                failed[b] = True
+                continue
+            for i, ((L, U), c) in enumerate(zip(res, cb, strict=True)):
+                outs[i][0][b], outs[i][1][b], cont[i][b] = L, U, c
+        return outs, cont, failed
+
+    def single(self, lo: list[np.ndarray], hi: list[np.ndarray]
+               ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The enclosure of one box, shaped like each output (``inf`` where it failed)."""
+        outs, _, _ = self([np.ravel(a)[None, :] for a in lo], [np.ravel(b)[None, :] for b in hi])
+        return [(L[0], U[0]) for L, U in outs]
+
+
+def _as_enclosure(prog: Any) -> Enclosure:
+    if isinstance(prog, Enclosure):
+        return prog
+    if isinstance(prog, interval.IntervalProgram):
+        return Enclosure(prog.f, "mpmath")
+    return Enclosure(prog)
+
+
+def _crossing_jumps_batch(enc: Enclosure, leaves: list[_Leaf], S: np.ndarray, a0l: np.ndarray,
+                          a0u: np.ndarray, outs: list, rows: np.ndarray) -> list:
+    """Per leaf ``(first, J)``: the smallest ``s`` at which a ``fabs`` argument can change sign
+    on the leaf with a nonzero jump of ``h''``, and the sum of the largest such jumps; ``None``
+    if a ray may cross twice (docs/sound-region.md §4). Only the leaves of ``rows`` are
+    analysed (the others get ``None``); the jumps of all leaves are enclosed in one batch."""
+    m = len(leaves)
+    res: list = [None] * m
+    if rows.size == 0:
+        return res
+
+    def part(k: int, j: int) -> np.ndarray:
+        return outs[k][j].reshape(m, -1)[rows, :-1]
+    al, au, dl, du, ddl, ddu = (part(k, j) for k in (4, 5, 6) for j in (0, 1))
+    a0l, a0u, Sr = a0l[rows, :-1], a0u[rows, :-1], S[rows][:, None]
+    need = (al <= 0.0) & (au >= 0.0) & ~((dl == 0) & (du == 0) & (ddl == 0) & (ddu == 0))
+    affine = (ddl == 0.0) & (ddu == 0.0)
+    zero = (a0l == 0.0) & (a0u == 0.0) & affine
+    mono = (dl > 0.0) | (du < 0.0)
+    with np.errstate(all="ignore"):
+        q = np.stack([-a0l / dl, -a0l / du, -a0u / dl, -a0u / du])
+    q = np.where(mono[None], q, 0.0)
+    s_lo = np.where(zero | ~mono, 0.0, np.maximum(0.0, q.min(axis=0) * (1 - 1e-12) - 1e-300))
+    s_hi = np.where(zero, 0.0, np.where(mono, np.minimum(Sr, q.max(axis=0) * (1 + 1e-12)), Sr))
+    empty = ~zero & mono & (s_lo > s_hi)
+    nonmono = need & ~zero & ~mono & ~affine
+    bad_leaf = nonmono.any(axis=1)
+    todo = need & ~empty & ~bad_leaf[:, None]
+    ri, ki = np.nonzero(todo)
+    jl = np.zeros(todo.shape)
+    ju = np.zeros(todo.shape)
+    if ri.size:
+        lv = [leaves[rows[r]] for r in ri]
+        o, _, _ = enc([s_lo[ri, ki][:, None], np.array([lf.lo for lf in lv]),
+                       np.array([[lf.t0] for lf in lv])],
+                      [s_hi[ri, ki][:, None], np.array([lf.hi for lf in lv]),
+                       np.array([[lf.t1] for lf in lv])])
+        jl[ri, ki] = o[3][0].reshape(ri.size, -1)[np.arange(ri.size), ki]
+        ju[ri, ki] = o[3][1].reshape(ri.size, -1)[np.arange(ri.size), ki]
+    # h'' steps by +J_k where a_k increases through 0 and by -J_k where it decreases
+    jk = np.where(dl > 0.0, np.maximum(0.0, ju),
+                  np.where(du < 0.0, np.maximum(0.0, -jl), np.maximum(np.abs(jl), np.abs(ju))))
+    jk = np.where(todo, jk, 0.0)
+    pos = jk > 0.0
+    total = jk.sum(axis=1)
+    first = np.where(pos, s_lo, np.inf).min(axis=1)
+    for r in range(rows.size):
+        if bad_leaf[r]:
+            continue
+        leaf = leaves[rows[r]]
+        hk = np.nonzero(pos[r] & ~mono[r])[0]
+        if hk.size:
+            leaf.hint = int(hk[-1])
+        res[rows[r]] = (float(min(S[rows[r]], first[r])), float(total[r]))
+    return res
+
+
+def _evaluate_batch(enc: Enclosure, lams: np.ndarray, leaves: list[_Leaf], r_target: float,
+                    tensor: Any = None) -> None:
+    """The radius each leaf certifies (docs/sound-region.md §4, §6.1), all leaves at once:
+    order 3 with the quadratic part bounded by ``lams`` and the jumps of ``h''``, or order 2.
+    ``tensor(S, t0, t1)`` (arrays), when given, is a direction-free bound of the third
+    derivative on the ball of radius ``S`` (§4). Each leaf searches its own ``S`` (§4)."""
+    n = len(leaves)
+    if n == 0:
+        return
+    LO = np.array([lf.lo for lf in leaves])
+    HI = np.array([lf.hi for lf in leaves])
+    T0 = np.array([[lf.t0] for lf in leaves])
+    T1 = np.array([[lf.t1] for lf in leaves])
+    z = np.zeros((n, 1))
+    zo, _, zfail = enc([z, LO, T0], [z, HI, T1])
+    a0l, a0u = zo[4][0].reshape(n, -1), zo[4][1].reshape(n, -1)
+    S = np.full(n, float(r_target))
+    best = np.zeros(n)
+    how = ["none"] * n
+    bad = np.full(n, np.inf)
+    active = np.arange(n)
+    for _ in range(SHRINK_PASSES + 1):
+        if active.size == 0:
+            break
+        sub = [leaves[i] for i in active]
+        m = active.size
+        outs, cont, failed = enc([np.zeros((m, 1)), LO[active], T0[active]],
+                                 [S[active][:, None], HI[active], T1[active]])
+        failed = failed | zfail[active]
+        g_ok = cont[0].reshape(m, -1).all(axis=1) & ~failed
+        h2max = outs[1][1].reshape(m, -1).max(axis=1)
+        C3 = np.maximum(outs[2][1].reshape(m, -1).max(axis=1), 0.0)
+        if tensor is not None:
+            C3 = np.minimum(C3, tensor(S[active], T0[active, 0], T1[active, 0]))
+        rows = np.nonzero(g_ok & ~(h2max <= 0.0))[0]
+        jumps = _crossing_jumps_batch(enc, sub, S[active], a0l[active], a0u[active], outs, rows)
+        nxt = []
+        for r, i in enumerate(active):
+            s_ok = 0.0
+            if failed[r]:
+                h = "enclosure-failed"
+            elif not g_ok[r]:
+                h = "g-may-jump"      # atan2 on its cut: no bound (§5)
+            elif h2max[r] <= 0.0:
+                s_ok, h = float(S[i]), "order-2"
+            elif jumps[r] is None:
+                h = "non-monotone-crossing"
+            else:
+                s_ok, h = _order3(float(lams[i]), float(C3[r]), jumps[r], float(S[i])), "order-3"
+            if s_ok > best[i]:
+                best[i], how[i] = s_ok, h
+            elif best[i] == 0.0:
+                how[i] = h
+            if s_ok < S[i]:
+                bad[i] = min(bad[i], S[i])
+            if bad[i] == np.inf or bad[i] <= best[i] * (1.0 + 1e-2):
+                continue
+            # every S gives a valid radius; the enclosures shrink with S: try between the best
+            # proved radius and the smallest S that failed (a geometric search)
+            S[i] = float(np.sqrt(max(best[i], 1e-3 * bad[i]) * bad[i]))
+            nxt.append(i)
+        active = np.array(nxt, int)
+    for i, lf in enumerate(leaves):
+        lf.r, lf.how = min(float(best[i]), float(r_target)), how[i]
+
+
+def _evaluate(prog: Any, lam: float, leaf: _Leaf, r_target: float, tensor: Any = None) -> None:
+    """:func:`_evaluate_batch` for one leaf; ``prog`` is an :class:`Enclosure` or an
+    :class:`stmpc_verify.interval.IntervalProgram` (the mpmath reference) of
+    :func:`ray_function`, ``tensor(S, t0, t1)`` a scalar bound (§4)."""
+    tb = None
+    if tensor is not None:
+        def tb(S, a, b):  # noqa: ANN001,ANN202
+            return np.array([tensor(float(s), float(x), float(y)) for s, x, y in zip(S, a, b,
+                                                                                    strict=True)])
+    _evaluate_batch(_as_enclosure(prog), np.array([lam]), [leaf], r_target, tb)
+
+
+def _tensor_batch(tenc: Enclosure, n: int) -> Any:
+    """Batched, cached direction-free bound of ``|h'''|`` (docs/sound-region.md §4, §6.1):
+    ``S`` is rounded *up* to the grid ``2^(k/8)`` (a larger cube still holds the ball), so
+    leaves of one slab share one enclosure."""
+    cache: dict[tuple[float, float, float], float] = {}
+
+    def up(s: float) -> float:
+        k = int(np.ceil(8.0 * np.log2(s)))
+        g = 2.0 ** (k / 8.0)
+        return g if g >= s else 2.0 ** ((k + 1) / 8.0)
+
+    def tensor(S: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        keys = [(up(float(s)), float(x), float(y)) for s, x, y in zip(S, a, b, strict=True)]
+        miss = sorted({k for k in keys if k not in cache})
+        for j in range(0, len(miss), CHUNK):
+            part = miss[j:j + CHUNK]
+            sg = np.array([[k[0]] for k in part])
+            (L, U), = tenc([-sg * np.ones((1, n)), np.array([[k[1]] for k in part])],
+                           [sg * np.ones((1, n)), np.array([[k[2]] for k in part])])[0]
+            A = np.maximum(np.abs(L), np.abs(U)).reshape(len(part), -1)
+            val = np.sqrt(np.sum(A * A, axis=1)) * (1.0 + 1e-12)
+            for k, v in zip(part, val, strict=True):
+                cache[k] = float(v) if np.isfinite(v) else float("inf")
+        return np.array([cache[k] for k in keys])
+
+    return tensor
+
+
+def _evaluate_chunks(enc: Enclosure, lam_of: Any, leaves: list[_Leaf], r_target: float,
+                     tensor: Any) -> None:
+    for j in range(0, len(leaves), CHUNK):
+        part = leaves[j:j + CHUNK]
+        _evaluate_batch(enc, np.array([lam_of(lf) for lf in part]), part, r_target, tensor)
+
+
 def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target: float, *,
-                 slabs: int | None = None, max_evals: int = 6000,
-                 time_budget: float = 60.0) -> dict[str, Any]:
+                 slabs: int | None = None, max_evals: int = 10_000_000,
+                 time_budget: float = 60.0, backend: str = "numpy",
+                 batch: int = BATCH) -> dict[str, Any]:
     """Largest radius ``<= r_target`` on which ``V_dot + E <= 0`` is proved (sound level).
 
-    Branch and bound of docs/sound-region.md §6 over (cube face boxes of ``c``, time slabs).
+    Branch and bound of docs/sound-region.md §6 over (cube face boxes of ``c``, time slabs),
+    ``batch`` leaves refined per round and evaluated together (§6.1).
 
     Parameters
     ----------
@@ -428,6 +586,10 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
         Budget of leaf evaluations.
     time_budget : float
         Wall-clock budget in seconds.
+    backend : {"numpy", "mpmath"}
+        Interval evaluator: batched numpy (default) or the mpmath reference, box by box.
+    batch : int
+        Leaves split per round of the branch and bound.
 
     Returns
     -------
@@ -444,6 +606,7 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
     if slabs is None:
         slabs = 1 if system.time_invariant else max(1, int(np.ceil((t1 - t0) * SLABS_PER_S)))
     out: dict[str, Any] = {"level": "sound", "r_target": float(r_target), "slabs": int(slabs),
+                           "backend": backend, "batch": int(batch),
                            "method": "ray-wise Taylor bounds (order 3 / order 2) with interval "
                                      "enclosures, branch and bound over cube-face direction "
                                      "boxes and time slabs (docs/sound-region.md)"}
@@ -456,41 +619,41 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
         if not f0 <= 1e-8:      # h'(0) = 0 needs F(0, 0, t) = 0 (§3)
             raise PreconditionError(f"F(0, 0, t) = {f0:.3g} != 0: the reference is not a solution "
                              "of the error system")
-        prog = interval.compile_interval(ray_function(system, P, K, W))
-        hprog = interval.compile_interval(hessian_near_zero(system, P, K))
+        enc = Enclosure(ray_function(system, P, K, W), backend)
+        henc = Enclosure(hessian_near_zero(system, P, K), backend)
+        tensor = _tensor_batch(Enclosure(third_tensor(system, P, K, W), backend), nx)
         lams: dict[tuple[float, float], float] = {}
-
-        tprog = interval.compile_interval(third_tensor(system, P, K, W))
-        tens: dict[tuple[float, float, float], float] = {}
-
-        def tensor(S: float, a: float, b: float) -> float:
-            if (S, a, b) not in tens:
-                tens[(S, a, b)] = tensor_bound(tprog, nx, S, a, b)
-            return tens[(S, a, b)]
 
         def lam_of(lf: _Leaf) -> float:
             key = (lf.t0, lf.t1)
             if key not in lams:
-                lams[key] = quadratic_bound_adaptive(hprog, W, lf.t0, lf.t1, ZERO_BOX * r_target)
+                lams[key] = quadratic_bound_adaptive(henc.single, W, lf.t0, lf.t1,
+                                                     ZERO_BOX * r_target)
             return lams[key]
 
         edges = np.linspace(t0, t1, slabs + 1)
         heap: list[tuple[float, int, int, _Leaf]] = []
         evals, uid = 0, 0
+        init: list[tuple[int, _Leaf]] = []
         for i in range(nx):
             for sg in (-1.0, 1.0):
                 lo, hi = -np.ones(nx), np.ones(nx)
                 lo[i] = hi[i] = sg
                 for j in range(slabs):
-                    leaf = _Leaf(lo, hi, float(edges[j]), float(edges[j + 1]), 0)
-                    if time.perf_counter() - tic <= time_budget:
-                        _evaluate(prog, lam_of(leaf), leaf, r_target, tensor)
-                        evals += 1
-                    else:
-                        leaf.how = "not evaluated"   # proves nothing: r = 0
-                    heapq.heappush(heap, (leaf.r, uid, i, leaf))
-                    uid += 1
+                    init.append((i, _Leaf(lo, hi, float(edges[j]), float(edges[j + 1]), 0)))
+        for j in range(0, len(init), CHUNK):
+            part = [lf for _, lf in init[j:j + CHUNK]]
+            if time.perf_counter() - tic <= time_budget:
+                _evaluate_chunks(enc, lam_of, part, r_target, tensor)
+                evals += len(part)
+            else:
+                for lf in part:
+                    lf.how = "not evaluated"   # proves nothing: r = 0
+        for i, leaf in init:
+            heapq.heappush(heap, (leaf.r, uid, i, leaf))
+            uid += 1
         t_scale = max((t1 - t0) / slabs, 1e-12) / 2.0
+        rounds = 0
         while heap[0][0] < r_target:
             if evals >= max_evals or time.perf_counter() - tic > time_budget:
                 out["stopped"] = (f"budget: {evals} leaf evaluations, "
@@ -499,10 +662,18 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
             if heap[0][3].depth >= MAX_DEPTH or not _splittable(heap[0][3], heap[0][2]):
                 out["stopped"] = "the limiting leaf cannot be split further"
                 break
-            _, _, i, leaf = heapq.heappop(heap)
-            for child in _split(leaf, i, t_scale, prog.f):
-                _evaluate(prog, lam_of(child), child, r_target, tensor)
-                evals += 1
+            popped, kept = [], []
+            while heap and heap[0][0] < r_target and len(popped) < batch:
+                item = heapq.heappop(heap)
+                ok = item[3].depth < MAX_DEPTH and _splittable(item[3], item[2])
+                (popped if ok else kept).append(item)
+            for item in kept:
+                heapq.heappush(heap, item)
+            children = [(i, c) for _, _, i, lf in popped for c in _split(lf, i, t_scale, enc.f)]
+            _evaluate_chunks(enc, lam_of, [c for _, c in children], r_target, tensor)
+            evals += len(children)
+            rounds += 1
+            for i, child in children:
                 heapq.heappush(heap, (child.r, uid, i, child))
                 uid += 1
     except (interval.UnsupportedOperationError, interval.IntervalDomainError,
@@ -516,7 +687,7 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
         orders[lf.how] = orders.get(lf.how, 0) + 1
     out.update(r=float(r_worst), holds=bool(r_worst >= r_target),
                verdict="holds" if r_worst >= r_target else "fails-test",
-               leaves=len(heap), evals=evals, orders=orders,
+               leaves=len(heap), evals=evals, rounds=rounds, orders=orders,
                limiting={"face": int(face), "c_lo": worst.lo.tolist(),
                          "c_hi": worst.hi.tolist(), "t": [worst.t0, worst.t1],
                          "bound": worst.how, "depth": worst.depth},
