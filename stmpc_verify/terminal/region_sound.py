@@ -393,12 +393,13 @@ def _as_enclosure(prog: Any) -> Enclosure:
     return Enclosure(prog)
 
 
-def _crossing_jumps_batch(enc: Enclosure, leaves: list[_Leaf], S: np.ndarray, a0l: np.ndarray,
-                          a0u: np.ndarray, outs: list, rows: np.ndarray) -> list:
+def _crossing_jumps_batch(enc: Enclosure, leaves: list[_Leaf], S: np.ndarray, zero: list,
+                          outs: list, rows: np.ndarray) -> list:
     """Per leaf ``(first, J)``: the smallest ``s`` at which a ``fabs`` argument can change sign
     on the leaf with a nonzero jump of ``h''``, and the sum of the largest such jumps; ``None``
-    if a ray may cross twice (docs/sound-region.md §4). Only the leaves of ``rows`` are
-    analysed (the others get ``None``); the jumps of all leaves are enclosed in one batch."""
+    if a ray may cross twice (docs/sound-region.md §4). ``zero`` holds the enclosures at
+    ``s = 0``. Only the leaves of ``rows`` are analysed (the others get ``None``); the jumps of
+    all leaves are enclosed in one batch (§6.1)."""
     m = len(leaves)
     res: list = [None] * m
     if rows.size == 0:
@@ -407,7 +408,10 @@ def _crossing_jumps_batch(enc: Enclosure, leaves: list[_Leaf], S: np.ndarray, a0
     def part(k: int, j: int) -> np.ndarray:
         return outs[k][j].reshape(m, -1)[rows, :-1]
     al, au, dl, du, ddl, ddu = (part(k, j) for k in (4, 5, 6) for j in (0, 1))
-    a0l, a0u, Sr = a0l[rows, :-1], a0u[rows, :-1], S[rows][:, None]
+    def zpart(k: int, j: int) -> np.ndarray:
+        return zero[k][j].reshape(m, -1)[rows, :-1]
+    a0l, a0u = zpart(4, 0), zpart(4, 1)
+    Sr = S[rows][:, None]
     need = (al <= 0.0) & (au >= 0.0) & ~((dl == 0) & (du == 0) & (ddl == 0) & (ddu == 0))
     affine = (ddl == 0.0) & (ddu == 0.0)
     zero = (a0l == 0.0) & (a0u == 0.0) & affine
@@ -430,8 +434,9 @@ def _crossing_jumps_batch(enc: Enclosure, leaves: list[_Leaf], S: np.ndarray, a0
                        np.array([[lf.t0] for lf in lv])],
                       [s_hi[ri, ki][:, None], np.array([lf.hi for lf in lv]),
                        np.array([[lf.t1] for lf in lv])])
-        jl[ri, ki] = o[3][0].reshape(ri.size, -1)[np.arange(ri.size), ki]
-        ju[ri, ki] = o[3][1].reshape(ri.size, -1)[np.arange(ri.size), ki]
+        ar = np.arange(ri.size)
+        jl[ri, ki] = o[3][0].reshape(ri.size, -1)[ar, ki]
+        ju[ri, ki] = o[3][1].reshape(ri.size, -1)[ar, ki]
     # h'' steps by +J_k where a_k increases through 0 and by -J_k where it decreases
     jk = np.where(dl > 0.0, np.maximum(0.0, ju),
                   np.where(du < 0.0, np.maximum(0.0, -jl), np.maximum(np.abs(jl), np.abs(ju))))
@@ -465,7 +470,6 @@ def _evaluate_batch(enc: Enclosure, lams: np.ndarray, leaves: list[_Leaf], r_tar
     T1 = np.array([[lf.t1] for lf in leaves])
     z = np.zeros((n, 1))
     zo, _, zfail = enc([z, LO, T0], [z, HI, T1])
-    a0l, a0u = zo[4][0].reshape(n, -1), zo[4][1].reshape(n, -1)
     S = np.full(n, float(r_target))
     best = np.zeros(n)
     how = ["none"] * n
@@ -485,7 +489,8 @@ def _evaluate_batch(enc: Enclosure, lams: np.ndarray, leaves: list[_Leaf], r_tar
         if tensor is not None:
             C3 = np.minimum(C3, tensor(S[active], T0[active, 0], T1[active, 0]))
         rows = np.nonzero(g_ok & ~(h2max <= 0.0))[0]
-        jumps = _crossing_jumps_batch(enc, sub, S[active], a0l[active], a0u[active], outs, rows)
+        jumps = _crossing_jumps_batch(enc, sub, S[active], [(L[active], U[active])
+                                                            for L, U in zo], outs, rows)
         nxt = []
         for r, i in enumerate(active):
             s_ok = 0.0
@@ -556,8 +561,47 @@ def _tensor_batch(tenc: Enclosure, n: int) -> Any:
     return tensor
 
 
+def _quad_batch(L: np.ndarray, U: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """:func:`quadratic_bound` from Hessian enclosures ``(L, U)`` of shape ``(m, n, n)``."""
+    ok = np.isfinite(L).all(axis=(1, 2)) & np.isfinite(U).all(axis=(1, 2))
+    L, U = np.where(ok[:, None, None], L, 0.0), np.where(ok[:, None, None], U, 0.0)
+    C, D = 0.5 * (L + U), 0.5 * (U - L)
+    Mc = 0.5 * (W.T @ (0.5 * (C + np.swapaxes(C, 1, 2))) @ W)
+    Md = 0.5 * (np.abs(W).T @ np.maximum(D, np.swapaxes(D, 1, 2)) @ np.abs(W))
+    pad = 1e-12 * (np.abs(Mc).sum(axis=(1, 2)) + np.abs(Md).sum(axis=(1, 2))) + 1e-300
+    lam = np.linalg.eigvalsh(Mc).max(axis=1) + np.linalg.norm(Md, 2, axis=(1, 2)) + pad
+    return np.where(ok, lam, np.inf)
+
+
+def quadratic_bounds_batch(henc: Enclosure, W: np.ndarray, slabs: list[tuple[float, float]],
+                           delta: float, *, rel: float = 0.2, depth: int = 6) -> list[float]:
+    """:func:`quadratic_bound_adaptive` for many slabs at once: every level of the adaptive
+    partition of all slabs is enclosed in one batch (docs/sound-region.md §3, §6.1)."""
+    n = W.shape[0]
+    worst = [-np.inf] * len(slabs)
+    pieces = [(k, a, b, 0) for k, (a, b) in enumerate(slabs)]
+    while pieces:
+        ta = np.array([p[1] for p in pieces] + [0.5 * (p[1] + p[2]) for p in pieces])
+        tb = np.array([p[2] for p in pieces] + [0.5 * (p[1] + p[2]) for p in pieces])
+        m = ta.size
+        (L, U), = henc([-delta * np.ones((m, n)), ta[:, None]],
+                       [delta * np.ones((m, n)), tb[:, None]])[0]
+        q = _quad_batch(L, U, W)
+        lam, mid = q[:m // 2], q[m // 2:]
+        nxt = []
+        for (k, a, b, d), lv, mv in zip(pieces, lam, mid, strict=True):
+            if d >= depth or lv <= mv + rel * abs(mv) or b <= a:
+                worst[k] = max(worst[k], float(lv))
+            else:
+                c = 0.5 * (a + b)
+                nxt += [(k, a, c, d + 1), (k, c, b, d + 1)]
+        pieces = nxt
+    return worst
+
+
 def _evaluate_chunks(enc: Enclosure, lam_of: Any, leaves: list[_Leaf], r_target: float,
                      tensor: Any) -> None:
+    lam_of([(lf.t0, lf.t1) for lf in leaves])
     for j in range(0, len(leaves), CHUNK):
         part = leaves[j:j + CHUNK]
         _evaluate_batch(enc, np.array([lam_of(lf) for lf in part]), part, r_target, tensor)
@@ -624,11 +668,16 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
         tensor = _tensor_batch(Enclosure(third_tensor(system, P, K, W), backend), nx)
         lams: dict[tuple[float, float], float] = {}
 
-        def lam_of(lf: _Leaf) -> float:
+        def lam_of(lf: Any) -> float | None:
+            if isinstance(lf, list):         # fill the cache for many slabs in one batch
+                miss = sorted({k for k in lf if k not in lams})
+                for k, v in zip(miss, quadratic_bounds_batch(henc, W, miss, ZERO_BOX * r_target),
+                                strict=True):
+                    lams[k] = v
+                return None
             key = (lf.t0, lf.t1)
             if key not in lams:
-                lams[key] = quadratic_bound_adaptive(henc.single, W, lf.t0, lf.t1,
-                                                     ZERO_BOX * r_target)
+                lam_of([key])
             return lams[key]
 
         edges = np.linspace(t0, t1, slabs + 1)
