@@ -62,19 +62,20 @@ class NotC1Error(PreconditionError):
     """``g`` is not shown to be continuously differentiable in ``e`` (docs/sound-region.md §5)."""
 
 
-def _rebuild(f: ca.Function, mode: str) -> tuple[list, ca.SX, list, list]:
+def _rebuild(f: ca.Function, mode: str) -> tuple[list, ca.SX, list, list, list]:
     """Re-trace the instruction list of the ``SX`` function ``f`` (one scalar output).
 
     ``mode = "cut"``: every ``fabs`` output becomes a fresh symbol ``w_k`` and every later use
     of its argument a fresh symbol ``alpha_k`` (docs/sound-region.md §5). ``mode = "sign"``:
     ``fabs(a_k)`` becomes ``sigma_k a_k`` with a fresh symbol ``sigma_k`` (§4). Returns the input
-    symbols, the output expression, the new symbols and the arguments ``a_k`` (``alpha_k`` in
-    ``cut`` mode).
+    symbols, the output expression, the new symbols, the arguments ``a_k`` (``alpha_k`` in
+    ``cut`` mode) and the argument expressions (in ``cut`` mode in the inputs and the symbols
+    of earlier ``fabs``).
     """
     ins = [ca.SX.sym(f"i{i}", f.sparsity_in(i)) for i in range(f.n_in())]
     reg: dict[int, ca.SX] = {}
     out = ca.SX.zeros(f.sparsity_out(0))
-    syms, args = [], []
+    syms, args, srcs = [], [], []
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
         a = f.instruction_input(k)
@@ -92,18 +93,20 @@ def _rebuild(f: ca.Function, mode: str) -> tuple[list, ca.SX, list, list]:
             al = ca.SX.sym(f"alpha{len(args)}")
             syms.append(w)
             args.append(al)
+            srcs.append(reg[a[0]])
             reg[a[0]] = al
             reg[o[0]] = w
         elif op == ca.OP_FABS:
             sg = ca.SX.sym(f"sigma{len(syms)}")
             syms.append(sg)
             args.append(reg[a[0]])
+            srcs.append(reg[a[0]])
             reg[o[0]] = sg * reg[a[0]]
         elif len(a) == 1 or a[1] < 0:
             reg[o[0]] = ca.SX.unary(op, reg[a[0]])
         else:
             reg[o[0]] = ca.SX.binary(op, reg[a[0]], reg[a[1]])
-    return ins, out, syms, args
+    return ins, out, syms, args, srcs
 
 
 def check_c1(g: ca.Function) -> dict[str, Any]:
@@ -129,7 +132,7 @@ def check_c1(g: ca.Function) -> dict[str, Any]:
     NotC1Error
         When the check does not pass (the offending operation is named).
     """
-    _, G, ws, alphas = _rebuild(g, "cut")
+    _, G, ws, alphas, _ = _rebuild(g, "cut")
     for k, (w, al) in enumerate(zip(ws, alphas, strict=True)):
         dG = ca.gradient(G, w)
         dG0 = ca.simplify(ca.substitute(dG, ca.vertcat(w, al), ca.DM.zeros(2)))
@@ -143,18 +146,20 @@ def ray_function(system: TerminalSystem, P: np.ndarray, K: np.ndarray,
                  W: np.ndarray) -> ca.Function:
     """Derivatives along the ray ``e = s W c`` (docs/sound-region.md §2, §4).
 
-    ``(s, c, t) -> (h, h2, h3, J, a, da, dda)`` with ``h(s) = g(s W c, t)``, ``h2``, ``h3`` its
+    ``(s, c, t) -> (h, h2, h3, J, a, da, dda, Jc)`` with ``h(s) = g(s W c, t)``, ``h2``, ``h3`` its
     second and third derivatives in ``s`` (almost everywhere), ``J_k`` the jump of ``h2`` where
     the argument ``a_k`` of the ``k``-th ``fabs`` changes sign (the branch ``sign(a_k) = +1``
-    minus the branch ``-1``), and ``a_k`` with its first two derivatives in ``s`` to count
-    such crossings.
+    minus the branch ``-1``), ``a_k`` with its first two derivatives in ``s`` to count
+    such crossings, and ``Jc_k`` the same jump in the form valid only where ``a_k = 0``
+    (:func:`_jumps_at_crossing`, §4.1).
     """
     nx = system.nx
     s, c, t = ca.SX.sym("s"), ca.SX.sym("c", nx), ca.SX.sym("t")
     e = s * ca.mtimes(ca.DM(W), c) / ca.sqrt(ca.dot(c, c))
     g = system.closed_loop_terms(e, t, ca.DM(P).reshape((-1, 1)),
                                  ca.DM(np.asarray(K, float)).reshape((-1, 1)))
-    (s2, c2, t2), G, sig, args = _rebuild(ca.Function("ray_g", [s, c, t], [g]), "sign")
+    ray_g = ca.Function("ray_g", [s, c, t], [g])
+    (s2, c2, t2), G, sig, args, _ = _rebuild(ray_g, "sign")
     real = [ca.sign(a) for a in args]
 
     def unsign(x: ca.SX) -> ca.SX:
@@ -177,9 +182,48 @@ def ray_function(system: TerminalSystem, P: np.ndarray, K: np.ndarray,
     gb = ca.substitute(g, ca.vertcat(s, c, t), ca.vertcat(s2, c2, t2))
     h2 = ca.jacobian(ca.jacobian(gb, s2), s2)
     h3 = ca.jacobian(h2, s2)
+    Jc = [J[k] if x is None else x
+          for k, x in enumerate(_jumps_at_crossing(ray_g, (s2, c2, t2)))]
     return ca.Function("ray_VdotE", [s2, c2, t2],
                        [gb, h2, h3, ca.vertcat(*J, 0), ca.vertcat(*A, 1), ca.vertcat(*dA, 1),
-                        ca.vertcat(*d2A, 0)])
+                        ca.vertcat(*d2A, 0), ca.vertcat(*Jc, 0)])
+
+
+def _jumps_at_crossing(ray_g: ca.Function, new_ins: tuple) -> list[ca.SX | None]:
+    """The jump of ``h''`` where ``a_k = 0``, written with ``a_k = |a_k| = 0`` substituted
+    (docs/sound-region.md §4.1): ``J_k = 4 (d/ds G_w) a_k' + 2 G_w a_k''`` with
+    ``G_w = dG/dw_k`` of the ``cut`` form; ``None`` where ``G`` is not affine in ``w_k`` or a
+    later ``fabs`` argument depends on ``w_k`` (then the general form is used)."""
+    (s3, c3, t3), G, ws, als, srcs = _rebuild(ray_g, "cut")
+    m = len(ws)
+    sg = [ca.SX.sym(f"sg{j}") for j in range(m)]
+    DA: list[ca.SX] = []
+
+    def D(X: ca.SX) -> ca.SX:          # derivative along the ray, sign(a_j) held fixed
+        d = ca.jacobian(X, s3)
+        for j in range(len(DA)):
+            d = d + (ca.jacobian(X, als[j]) + sg[j] * ca.jacobian(X, ws[j])) * DA[j]
+        return d
+
+    for j in range(m):
+        DA.append(D(srcs[j]))
+    out: list[ca.SX | None] = []
+    for k in range(m):
+        Gw = ca.jacobian(G, ws[k])
+        if (not ca.jacobian(Gw, ws[k]).is_zero()
+                or any(ca.depends_on(srcs[j], ws[k]) for j in range(m))):
+            out.append(None)
+            continue
+        X = 2.0 * (2.0 * D(Gw) * DA[k] + Gw * D(DA[k]))
+        for j in reversed(range(m)):
+            if j == k:
+                X = ca.substitute(X, ca.vertcat(als[j], ws[j], sg[j]),
+                                  ca.vertcat(0, 0, ca.sign(srcs[j])))
+            else:
+                X = ca.substitute(X, ca.vertcat(als[j], ws[j], sg[j]),
+                                  ca.vertcat(srcs[j], ca.fabs(srcs[j]), ca.sign(srcs[j])))
+        out.append(ca.substitute(X, ca.vertcat(s3, c3, t3), ca.vertcat(*new_ins)))
+    return out
 
 
 def hessian_near_zero(system: TerminalSystem, P: np.ndarray, K: np.ndarray) -> ca.Function:
@@ -354,7 +398,7 @@ class Enclosure:
         else:
             outs, cont, failed = self._mpmath(lo, hi)
         outs = [(L.copy(), U.copy()) for L, U in outs]
-        for (L, U), c in zip(outs, cont, strict=True):
+        for L, U in outs:
             bad = np.isnan(L) | np.isnan(U)
             failed = failed | bad.reshape(bad.shape[0], -1).any(axis=1)
         for (L, U), c in zip(outs, cont, strict=True):
@@ -435,8 +479,13 @@ def _crossing_jumps_batch(enc: Enclosure, leaves: list[_Leaf], S: np.ndarray, ze
                       [s_hi[ri, ki][:, None], np.array([lf.hi for lf in lv]),
                        np.array([[lf.t1] for lf in lv])])
         ar = np.arange(ri.size)
-        jl[ri, ki] = o[3][0].reshape(ri.size, -1)[ar, ki]
-        ju[ri, ki] = o[3][1].reshape(ri.size, -1)[ar, ki]
+        # both forms enclose the jump at every crossing in the box: intersect (§4.1)
+        gl, gu = o[3][0].reshape(ri.size, -1)[ar, ki], o[3][1].reshape(ri.size, -1)[ar, ki]
+        cl, cu = o[7][0].reshape(ri.size, -1)[ar, ki], o[7][1].reshape(ri.size, -1)[ar, ki]
+        lo_, hi_ = np.maximum(gl, cl), np.minimum(gu, cu)
+        empty = ~(lo_ <= hi_)
+        jl[ri, ki] = np.where(empty, cl, lo_)
+        ju[ri, ki] = np.where(empty, cu, hi_)
     # h'' steps by +J_k where a_k increases through 0 and by -J_k where it decreases
     jk = np.where(dl > 0.0, np.maximum(0.0, ju),
                   np.where(du < 0.0, np.maximum(0.0, -jl), np.maximum(np.abs(jl), np.abs(ju))))
