@@ -139,3 +139,151 @@ def test_reference_that_is_no_solution_is_inconclusive() -> None:
     """``F(0, 0, t) != 0`` breaks ``h'(0) = 0`` (docs/sound-region.md §3): never ``holds``."""
     res = sound_radius(_scalar(2, extra=lambda e: e ** 2 + 0.1), P1, K1, 0.1)
     assert res["verdict"] == "inconclusive" and "F(0, 0, t)" in res["reason"]
+
+
+# -- batched numpy evaluation against the mpmath reference (docs/sound-region.md §6.1) --------
+
+def _damped(vd: float = 0.3) -> tuple[TerminalSystem, np.ndarray, np.ndarray]:
+    """2-state error system ``x' = v``, ``v' = u - (|vd(t) + v| (vd(t) + v) - |vd(t)| vd(t))``
+    with ``vd(t) = vd cos(2 t)`` (the damping argument crosses 0 near the origin at
+    ``t = pi / 4``), ``u = -K e``, ``P`` from the Lyapunov equation of the undamped loop."""
+    from scipy.linalg import solve_continuous_lyapunov
+
+    e, u, t = ca.SX.sym("e", 2), ca.SX.sym("u", 1), ca.SX.sym("t")
+    w = vd * ca.cos(2.0 * t)
+    a = w + e[1]
+    F = ca.Function("F", [e, u, t], [ca.vertcat(e[1], u - (ca.fabs(a) * a - ca.fabs(w) * w))])
+    K = np.array([[1.0, 1.5]])
+    Acl = np.array([[0.0, 1.0], [0.0, 0.0]]) - np.array([[0.0], [1.0]]) @ K
+    P = solve_continuous_lyapunov(Acl.T, -3.0 * np.eye(2))
+    sysm = TerminalSystem(F, ca.Function("Q", [t], [ca.DM(np.eye(2))]), 0.1 * np.eye(1),
+                          ca.Function("ud", [t], [ca.DM(0.0)]), [-50.0], [50.0], (0.0, 1.5))
+    return sysm, 0.5 * (P + P.T), K
+
+
+def _random_leaves(rng: np.random.Generator, n: int, nx: int, t1: float, hw: float) -> list:
+    leaves = []
+    for _ in range(n):
+        i, sg = rng.integers(nx), rng.choice([-1.0, 1.0])
+        mid = rng.uniform(-1 + hw, 1 - hw, nx)
+        lo, hi = mid - hw, mid + hw
+        lo[i] = hi[i] = sg
+        a = rng.uniform(0.0, t1 - 0.2)
+        leaves.append(rs._Leaf(lo, hi, a, a + 0.2, 0))
+    return leaves
+
+
+def _contains_samples(enc_outs: list, f: ca.Function, leaves: list, S: float,
+                      rng: np.random.Generator, m: int = 40) -> bool:
+    """Every output of ``f`` at ``m`` random points of each leaf box (``s`` in ``[0, S]``) lies
+    in its enclosure."""
+    for b, lf in enumerate(leaves):
+        s = rng.uniform(0.0, S, m)
+        c = rng.uniform(lf.lo, lf.hi, (m, lf.lo.size))
+        t = rng.uniform(lf.t0, lf.t1, m)
+        vals = f.map(m)(s[None, :], c.T, t[None, :])
+        for (L, U), v in zip(enc_outs, vals, strict=True):
+            v = np.array(v).reshape(L.shape[1] * L.shape[2], m, order="F")
+            lo, hi = L[b].reshape(-1, order="F")[:, None], U[b].reshape(-1, order="F")[:, None]
+            if not (np.all(lo <= v) and np.all(v <= hi)):
+                return False
+    return True
+
+
+def _enclose(enc: rs.Enclosure, leaves: list, S: float) -> list:
+    n = len(leaves)
+    outs, _, failed = enc([np.zeros((n, 1)), np.array([lf.lo for lf in leaves]),
+                           np.array([[lf.t0] for lf in leaves])],
+                          [np.full((n, 1), S), np.array([lf.hi for lf in leaves]),
+                           np.array([[lf.t1] for lf in leaves])])
+    assert not failed.any()
+    return outs
+
+
+@pytest.mark.parametrize("design", ["damped", "auv"])
+def test_numpy_and_mpmath_enclosures_contain_sampled_points(design: str) -> None:
+    """Both evaluators enclose the point values of every output of the ray program (h, h'',
+    h''', the jump forms, the fabs arguments) on random leaves; a shrunk enclosure (the
+    broken variant) does not."""
+    rng = np.random.default_rng(7)
+    if design == "damped":
+        sysm, P, K = _damped()
+        S = 1.0
+    else:
+        from stmpc_verify import load_problem
+        from stmpc_verify.terminal import terminal_system
+
+        q = json.loads((ROOT / "certificates" / "paper-case1-tuned.json").read_text())
+        q = q["quantities"]
+        P, K = np.array(q["P"]), np.array(q["K"])
+        sysm, S = terminal_system(load_problem("paper-case1-tuned"), q["frame"]), 0.5
+    W = np.linalg.inv(np.linalg.cholesky(P)).T
+    f = rs.ray_function(sysm, P, K, W)
+    leaves = _random_leaves(rng, 6, sysm.nx, sysm.t_range[1], 0.15)
+    for backend in ("numpy", "mpmath"):
+        outs = _enclose(rs.Enclosure(f, backend), leaves, S)
+        assert _contains_samples(outs, f, leaves, S, np.random.default_rng(1)), backend
+    outs = _enclose(rs.Enclosure(f, "numpy"), leaves, S)
+    shrunk = [((3 * L + U) / 4, (L + 3 * U) / 4) for L, U in outs]
+    assert not _contains_samples(shrunk, f, leaves, S, np.random.default_rng(1))
+
+
+def test_batched_leaf_radii_never_above_mpmath_reference() -> None:
+    """The batched numpy evaluation of many leaves at once gives each leaf at most the radius
+    the mpmath reference evaluation gives it alone (same bound, enclosures as tight)."""
+    sysm, P, K = _damped()
+    W = np.linalg.inv(np.linalg.cholesky(P)).T
+    f = rs.ray_function(sysm, P, K, W)
+    henc = rs.Enclosure(rs.hessian_near_zero(sysm, P, K), "mpmath")
+    leaves = _random_leaves(np.random.default_rng(3), 24, 2, 1.5, 0.25)
+    lams = np.array(rs.quadratic_bounds_batch(henc, W, [(lf.t0, lf.t1) for lf in leaves],
+                                              1e-9))
+    target = 5.0
+    ref = []
+    for lf, lam in zip(leaves, lams, strict=True):
+        one = rs._Leaf(lf.lo, lf.hi, lf.t0, lf.t1, 0)
+        rs._evaluate(rs.Enclosure(f, "mpmath"), float(lam), one, target)
+        ref.append(one.r)
+    rs._evaluate_batch(rs.Enclosure(f, "numpy"), lams, leaves, target)
+    got = np.array([lf.r for lf in leaves])
+    assert np.all(got <= np.array(ref) * (1 + 1e-9) + 1e-300)
+    assert np.all(got >= 0.5 * np.array(ref))       # and not needlessly weaker
+    assert got.max() > 0.0
+
+
+def test_batched_branch_and_bound_never_certifies_more_than_mpmath() -> None:
+    """On the damped 2-state case both backends run the branch and bound to the same number of
+    leaf evaluations: the numpy radius is not above the mpmath one, and neither is refuted by
+    samples."""
+    sysm, P, K = _damped()
+    kw = {"max_evals": 300, "time_budget": 60.0, "batch": 16}
+    ref = sound_radius(sysm, P, K, 5.0, backend="mpmath", **kw)
+    got = sound_radius(sysm, P, K, 5.0, backend="numpy", **kw)
+    assert ref["verdict"] == got["verdict"] == "fails-test"
+    assert 0.0 < got["r"] <= ref["r"] * (1 + 1e-9)
+    assert got["evals"] == ref["evals"]
+    assert assumption2_sampled(sysm, P, K, ref["r"], n=400, seed=0)["holds"]
+
+
+def test_jump_at_crossing_form_matches_the_general_jump_where_the_argument_vanishes() -> None:
+    """``Jc_k`` (valid only where ``a_k = 0``, docs/sound-region.md §4.1) equals the general
+    jump ``J_k`` at points where ``a_k = 0``; away from the crossing they differ."""
+    sysm, P, K = _damped()
+    W = np.linalg.inv(np.linalg.cholesky(P)).T
+    f = rs.ray_function(sysm, P, K, W)
+    rng = np.random.default_rng(5)
+    hits = 0
+    for _ in range(200):
+        c, t = rng.uniform(-1, 1, 2), rng.uniform(0.0, 1.5)
+        a0 = np.array(f(0.0, c, t)[4]).ravel()
+        da = np.array(f(0.0, c, t)[5]).ravel()
+        for k in range(a0.size - 1):
+            if da[k] != 0.0 and 0.0 < -a0[k] / da[k] < 3.0:
+                sc = -a0[k] / da[k]
+                J, Jc = (float(np.array(f(sc, c, t)[j]).ravel()[k]) for j in (3, 7))
+                assert Jc == pytest.approx(J, rel=1e-9, abs=1e-12)
+                hits += 1
+    assert hits > 10
+    far = [abs(float(np.array(f(1.0, np.array([0.3, 1.0]), 0.0)[j]).ravel()[0]))
+           for j in (3, 7)]
+    assert far[0] != pytest.approx(far[1])
