@@ -14,9 +14,11 @@
 
 A leaf certifies the radius ``s* min ||c||`` in the ``P``-norm for its directions and times;
 the certified radius is the minimum over the leaves, and the leaf that limits it is split
-(docs/sound-region.md §6). Every enclosure is :mod:`stmpc_verify.interval` (outward-rounded
-``mpmath.iv``); an enclosure that cannot be computed, or a model that is not ``C^1`` in ``e``
-by the check of §5, makes the level ``inconclusive``, never ``holds``.
+(docs/sound-region.md §6). The leaves are evaluated in batches (§6.1) by
+:mod:`stmpc_verify.interval_np` (outward-rounded float64 intervals, many boxes per call); the
+mpmath evaluator :mod:`stmpc_verify.interval` is the reference (``backend="mpmath"``). A box
+whose enclosure fails proves nothing; an operation without an interval rule, or a model that
+is not ``C^1`` in ``e`` by the check of §5, makes the level ``inconclusive``, never ``holds``.
 
 Size: over 400 lines because the re-traced instruction list (§4, §5), the ray program built
 from it, the leaf bounds and the branch and bound are one algorithm whose parts share the
