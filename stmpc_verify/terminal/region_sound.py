@@ -783,11 +783,14 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
         return out
     r_worst, _, face, worst = heap[0]
     orders: dict[str, int] = {}
+    r_by_bound: dict[str, float] = {}      # smallest leaf radius per bound (a diagnostic)
     for _, _, _, lf in heap:
         orders[lf.how] = orders.get(lf.how, 0) + 1
+        r_by_bound[lf.how] = min(r_by_bound.get(lf.how, np.inf), float(lf.r))
     out.update(r=float(r_worst), holds=bool(r_worst >= r_target),
                verdict="holds" if r_worst >= r_target else "fails-test",
                leaves=len(heap), evals=evals, rounds=rounds, orders=orders,
+               r_by_bound=r_by_bound,
                limiting={"face": int(face), "c_lo": worst.lo.tolist(),
                          "c_hi": worst.hi.tolist(), "t": [worst.t0, worst.t1],
                          "bound": worst.how, "depth": worst.depth},
