@@ -450,6 +450,10 @@ def _crossing_jumps_batch(enc: Enclosure, leaves: list[_Leaf], S: np.ndarray, ze
     res: list = [None] * m
     if rows.size == 0:
         return res
+    if outs[4][0].reshape(m, -1).shape[1] == 1:       # no fabs: no jumps
+        for r in rows:
+            res[r] = (float(S[r]), 0.0)
+        return res
 
     def part(k: int, j: int) -> np.ndarray:
         return outs[k][j].reshape(m, -1)[rows, :-1]
