@@ -287,3 +287,16 @@ def test_jump_at_crossing_form_matches_the_general_jump_where_the_argument_vanis
     far = [abs(float(np.array(f(1.0, np.array([0.3, 1.0]), 0.0)[j]).ravel()[0]))
            for j in (3, 7)]
     assert far[0] != pytest.approx(far[1])
+
+
+def test_exact_zero_products_keep_their_sign_in_the_numpy_evaluator() -> None:
+    """``s c`` with ``s in [0, 1]``, ``c = -1`` encloses to ``[-1, 0]`` exactly at 0 (an exact
+    zero is not widened, docs/sound-region.md §6.1), so ``sign(s c)`` stays in ``[-1, 0]``;
+    a nonzero product is still widened outward."""
+    s, c = ca.SX.sym("s"), ca.SX.sym("c")
+    enc = rs.Enclosure(ca.Function("f", [s, c], [s * c, ca.sign(s * c), s * c / 3.0]))
+    (p, sg, q), _, failed = enc([np.array([[0.0]]), np.array([[-1.0]])],
+                                [np.array([[1.0]]), np.array([[-1.0]])])
+    assert not failed.any()
+    assert p[1].item() == 0.0 and sg[1].item() == 0.0 and q[1].item() == 0.0
+    assert p[0].item() <= -1.0 and q[0].item() < -1.0 / 3.0
