@@ -49,7 +49,7 @@ _NUM = r"\d+(?:\.\d+)*"
 CITATION = re.compile(
     rf"docs/(?P<file>[A-Za-z0-9_.\-]+\.md)"
     rf"(?:#(?P<anchor>[\w\-]+)|\s*{_SECT}\s*(?P<a>{_NUM})(?:\s*[-–]\s*(?P<b>{_NUM}))?)?")
-BARE = re.compile(rf"(?<![\w/.])(?P<file>[A-Za-z0-9_\-]+\.md)?\s*{_SECT}\s*(?P<a>{_NUM})"
+BARE = re.compile(rf"(?<![\w/.\-])(?P<file>[A-Za-z0-9_\-]+\.md)?\s*{_SECT}\s*(?P<a>{_NUM})"
                   rf"(?:\s*[-–]\s*(?P<b>{_NUM}))?")
 HEADING = re.compile(r"^(#{1,6})\s+(?P<text>.+?)\s*#*\s*$")
 HEADING_NUMBER = re.compile(rf"^§?\s*(?P<num>{_NUM})\.?(?:\s|$)")

@@ -62,8 +62,10 @@ def _mismatches(log: SimLog, ref: dict) -> list[str]:
 def test_reach_log_equals_the_log_before_the_optimisation(golden, backend) -> None:  # noqa: ANN001
     pb = load_problem(golden["scenario"])
     design = Design.from_data(golden["design"])
+    # the golden run used the scenario's eta of its day, which was the design's eta (the
+    # shipped scenario has since moved to half of a larger eta_max)
     log = simulate(pb, design, golden["controller"], duration=golden["duration"],
-                   backend=backend).log
+                   backend=backend, eta=design.eta).log
     assert _mismatches(log, golden["runs"][backend]) == []
 
 

@@ -48,10 +48,12 @@ def test_outside_the_certified_set_is_refused(r_scale: float, eta_scale: float,
 
 
 def test_smaller_r_with_too_small_theta_is_refused() -> None:
-    """On this design r - d = 2.2e-4: halving it halves theta and Lemma 2's delta_min falls
-    below the sensor grid, which the recomputed trigger.grid check catches."""
+    """On this design r - d = 2.2e-4 and eta = eta_max / 2, where trigger.grid binds: cutting
+    r - d to a quarter cuts theta with it and Lemma 2's delta_min falls below the sensor grid,
+    which the recomputed trigger.grid check catches (a half lands on the grid itself)."""
+    assert D0.eta <= 0.5 * ETA_MAX * (1 + 1e-9)
     with pytest.raises(PerturbationRefused, match="trigger.grid"):
-        perturbed_design(CERT, D0.d + 0.5 * (D0.r - D0.d), D0.eta)
+        perturbed_design(CERT, D0.d + 0.25 * (D0.r - D0.d), D0.eta)
 
 
 def test_not_certified_certificate_is_refused() -> None:

@@ -97,7 +97,8 @@ def test_why_lines_name_units_meaning_and_direction() -> None:
     cert = _cert()
     by_id = {c.id: c for c in cert.checks}
     (line,) = why_lines(cert, [by_id["trigger.grid"]])
-    assert "1.240e-06 s < 0.01 s" in line
+    # the certificate's own value (1.495e-05 s for paper-case1), in the report's format
+    assert f"{by_id['trigger.grid'].value:.3e} s < 0.01 s" in line
     for words in ("sensor period", "smaller L", "larger r - d", "shorter T"):
         assert words in line
     (a3,) = why_lines(cert, [by_id["A3.sharp"]])

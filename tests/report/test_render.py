@@ -83,10 +83,11 @@ def test_by_construction_not_counted_as_passed(rendered: tuple) -> None:
 
 
 def test_why_not_and_blockers_on_the_first_screen(rendered: tuple) -> None:
-    _cert, md, _page = rendered
+    cert, md, _page = rendered
     first = md[:md.index("What the verdict rests on")]
     assert "## Why not certified" in first and "## What blocks eta_max" in first
-    assert "`trigger.grid` fails: 1.240e-06 s < 0.01 s" in first
+    grid = cert.check("trigger.grid").value
+    assert f"`trigger.grid` fails: {grid:.3e} s < 0.01 s" in first
 
 
 def test_states_and_inputs_named_with_units_never_indexed(rendered: tuple) -> None:
@@ -98,10 +99,13 @@ def test_states_and_inputs_named_with_units_never_indexed(rendered: tuple) -> No
 
 
 def test_grid_floor_shown_where_the_floored_delta_is_used(rendered: tuple) -> None:
-    """A3.sharp shows 0 against c* min(delta_min, T) with delta_min = 1.24e-6 s: the table
-    says the value uses delta floored to the sensor grid (0 s), the detail gives the numbers."""
-    _cert, md, _page = rendered
+    """A3.sharp shows 0 against c* min(delta_min, T) with delta_min below one sensor period
+    (1.5e-5 s): the table says the value uses delta floored to the sensor grid (0 s), the
+    detail gives the numbers."""
+    cert, md, _page = rendered
     row = next(ln for ln in md.splitlines() if ln.startswith("| Assumption 3"))
     assert "`A3.sharp`: 0 >= 0.4463" in row and "at delta = 0 s" in row
     assert "floored to the 0.01 s grid" in row
-    assert "floor_0.01 s(min(1.240e-06 s, 0.7 s)) = 0 s" in md
+    delta_min = cert.check("trigger.grid").value
+    assert 0 < delta_min < 0.01
+    assert f"floor_0.01 s(min({delta_min:.3e} s, 0.7 s)) = 0 s" in md
