@@ -52,7 +52,7 @@ from .region import (
     input_radius,
     terminal_region,
 )
-from .sdp import COST_MARGIN, SDPResult, recheck, solve_common_lyapunov
+from .sdp import COST_MARGIN, SDPResult, recheck, recheck_dense, solve_common_lyapunov
 from .system import TerminalSystem, terminal_system
 
 __all__ = [
@@ -211,14 +211,7 @@ def compute_terminal(problem: Problem) -> TerminalResult:
                        "decay": res.decay, "recheck": res.recheck, **res.info}
         # Re-check between the SDP samples (4x denser grid), plain numpy: reported, and an
         # answer that fails it is not used.
-        As2, Bs2, Qs2 = linearizations(system, system.times(4 * n_ref), points)
-        dense = recheck(P, K, As2, Bs2, Qs2, system.R)
-        info["sdp"]["recheck_dense"] = dense
-        if not dense["ok"]:
-            raise SolverError(res.solver.lower(), "recheck-failed",
-                              "the linearised decrease fails between the SDP samples "
-                              f"(max block eigenvalue {dense['max_block_eig']:.3g}); raise "
-                              "terminal.reference_samples")
+        info["sdp"]["recheck_dense"] = recheck_dense(system, P, K, n_ref, points, res.solver)
         label = f"SDP common Lyapunov ({ts.objective}, {res.solver})"
     tic = time.perf_counter()
     region = terminal_region(problem, P, K, frame)

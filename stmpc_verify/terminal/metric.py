@@ -29,7 +29,18 @@ import numpy as np
 from ..bisect import geometric_bisect
 from ..errors import ScenarioError, SolverError
 from ..problem import Problem
-from .sdp import _OK, COST_MARGIN, EPS, SCALING, _Scaled, _solve, input_margins, ladder, recheck
+from .sdp import (
+    _OK,
+    COST_MARGIN,
+    EPS,
+    SCALING,
+    _Scaled,
+    _solve,
+    input_margins,
+    ladder,
+    recheck,
+    recheck_dense,
+)
 
 #: Geometric bisection steps on ``mu - a`` and the relative stop tolerance.
 BISECTION_STEPS = 14
@@ -347,14 +358,8 @@ def design_codesign(problem: Problem, system: Any, info: dict[str, Any],
                         "tradeoff": tradeoff, "samples": n_samples,
                         "seed": seed, "note": "sampled mu_P on the design samples: a target "
                         "only; the certificate's mu is the sound bound (lipschitz.mu)"}
-    As2, Bs2, Qs2 = linearizations(system, system.times(4 * ts.reference_samples), points)
-    dense = recheck(res.P, res.K, As2, Bs2, Qs2, system.R)
-    info["sdp"]["recheck_dense"] = dense
-    if not dense["ok"]:
-        raise SolverError(res.solver.lower(), "recheck-failed",
-                          "the linearised decrease fails between the SDP samples "
-                          f"(max block eigenvalue {dense['max_block_eig']:.3g}); raise "
-                          "terminal.reference_samples")
+    info["sdp"]["recheck_dense"] = recheck_dense(system, res.P, res.K, ts.reference_samples,
+                                                 points, res.solver)
     label = (f"SDP co-designed metric (log-norm target {res.mu_target:.4g}, "
              f"{ts.objective}, {res.solver})")
     return res.P, res.K, label

@@ -102,6 +102,47 @@ def recheck(P: np.ndarray, K: np.ndarray, As: list, Bs: list, Qs: list, R: np.nd
             "n_blocks": len(As)}
 
 
+def recheck_dense(system: Any, P: np.ndarray, K: np.ndarray, n_ref: int, points: Any,
+                  solver: str) -> dict[str, Any]:
+    """The linearised decrease of an SDP answer re-checked on a 4x denser reference grid than
+    the one it was solved on (plain numpy; docs/math.md §6.2); an answer that fails it is not
+    used.
+
+    Parameters
+    ----------
+    system : TerminalSystem
+        The error system in the design frame.
+    P, K : ndarray
+        The SDP's terminal weight and gain.
+    n_ref : int
+        Reference samples the SDP was solved on.
+    points : ndarray or None
+        Extra linearisation points (box vertices), as for the SDP.
+    solver : str
+        The solver that produced the answer (named in the error).
+
+    Returns
+    -------
+    dict
+        :func:`recheck` on the dense grid.
+
+    Raises
+    ------
+    SolverError
+        When the decrease fails between the SDP samples.
+    """
+    from .linearize import linearizations
+
+    As, Bs, Qs = linearizations(system, system.times(4 * n_ref), points)
+    dense = recheck(P, K, As, Bs, Qs, system.R)
+    if not dense["ok"]:
+        raise SolverError(solver.lower(), "recheck-failed",
+                          "the linearised decrease fails between the SDP samples "
+                          f"(max block eigenvalue {dense['max_block_eig']:.3g}); raise "
+                          "terminal.reference_samples")
+    return dense
+
+
 class _Scaled:
     """The LMI data in scaled units, with a cvxpy problem factory."""
 
