@@ -10,20 +10,11 @@ import numpy as np
 import pytest
 
 import stmpc_verify.bounds as bounds_mod
-from stmpc_verify.design import make_design
 from stmpc_verify.evidence.falsify import falsify, replay, write_results
 from stmpc_verify.evidence.worst_case import initial_states, worst_case_search
+from tests.variants import design_variant
 
 DURATION = 2.0
-
-
-def _variant(pb, design, **kw):  # noqa: ANN001,ANN202
-    base = dict(P=design.P, K=design.K, L=design.L, L_source=design.L_source,
-                frame=design.frame, eta=design.eta, r=design.r, d=design.d,
-                bound=design.bound, label="broken")
-    base.update(kw)
-    P, K = base.pop("P"), base.pop("K")
-    return make_design(pb, P, K, **base)
 
 
 def _search(sc, pb, design, prop, starts=2):  # noqa: ANN001,ANN202
@@ -39,7 +30,7 @@ def test_sqrt_dropped_from_wbar_found_and_predicted(toy, monkeypatch: pytest.Mon
     monkeypatch.setattr(bounds_mod, "w_bar", lambda P, eta, basis=None: float(
         np.linalg.eigvalsh(P if basis is None else basis.T @ P @ basis).max()) * eta)
     s = np.sqrt(20.0)
-    broken = _variant(pb, design, P=design.P / 20, r=design.r / s, d=design.d / s)
+    broken = design_variant(pb, design, P=design.P / 20, r=design.r / s, d=design.d / s)
     res = _search(sc, pb, broken, "P2", starts=1)
     assert len(res) == 1 and res[0].example is not None
     assert res[0].example.evidence.results["P2"].violated
@@ -50,14 +41,14 @@ def test_sqrt_dropped_from_wbar_found_and_predicted(toy, monkeypatch: pytest.Mon
 
 def test_terminal_set_enlarged_found(toy) -> None:  # noqa: ANN001
     sc, pb, design = toy
-    broken = _variant(pb, design, r=2 * design.r, d=2 * design.d)
+    broken = design_variant(pb, design, r=2 * design.r, d=2 * design.d)
     res = _search(sc, pb, broken, "P5", starts=3)
     assert res[-1].example is not None and res[-1].example.evidence.results["P5"].violated
 
 
 def test_P_scaled_down_found(toy) -> None:  # noqa: ANN001
     sc, pb, design = toy
-    res = _search(sc, pb, _variant(pb, design, P=design.P / 2), "P5", starts=3)
+    res = _search(sc, pb, design_variant(pb, design, P=design.P / 2), "P5", starts=3)
     assert res[-1].example is not None and res[-1].example.evidence.results["P5"].violated
 
 
@@ -79,7 +70,7 @@ def test_worst_case_counterexample_file_replays(toy, tmp_path) -> None:  # noqa:
     """``falsify(method="worst-case")`` writes a counterexample with the method, the predicted
     and the replayed excess; ``replay`` reproduces it to 1e-9."""
     sc, pb, design = toy
-    broken = _variant(pb, design, r=2 * design.r, d=2 * design.d)
+    broken = design_variant(pb, design, r=2 * design.r, d=2 * design.d)
     res = falsify(sc, broken, budget=1, jobs=1, duration=DURATION, properties=("P5",),
                   method="worst-case", starts=3)
     s = res.searches["P5"]

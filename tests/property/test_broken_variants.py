@@ -17,26 +17,16 @@ import stmpc_verify.bounds as bounds_mod
 import stmpc_verify.controllers.base as base_mod
 import stmpc_verify.controllers.stmpc as stmpc_mod
 import stmpc_verify.ocp.core as core_mod
-from stmpc_verify.design import make_design
 from stmpc_verify.evidence.falsify import precondition_holds
 from stmpc_verify.evidence.run import run_example
 from stmpc_verify.evidence.strategies import Space, example_strategy
 from stmpc_verify.ocp import OCP
+from tests.variants import design_variant
 
 #: Run lengths: P1/P2 need the first plan (T = 1 s); P5 needs the terminal phase only.
 DURATION = {"P1": 1.0, "P2": 1.0, "P2r": 1.0, "P5": 0.5}
 #: Examples hypothesis may try before giving up (each variant is found well within it).
 BUDGET = 150
-
-
-def _variant(pb, design, **kw):  # noqa: ANN001,ANN202
-    """The design re-assembled with some fields replaced (``w_bar`` re-derived)."""
-    base = dict(P=design.P, K=design.K, L=design.L, L_source=design.L_source,
-                frame=design.frame, eta=design.eta, r=design.r, d=design.d,
-                bound=design.bound, label="broken")
-    base.update(kw)
-    P, K = base.pop("P"), base.pop("K")
-    return make_design(pb, P, K, **base)
 
 
 def _falsify(pb, design, prop: str):  # noqa: ANN001,ANN202
@@ -79,7 +69,7 @@ def test_sqrt_dropped_from_wbar_breaks_P2(toy, monkeypatch: pytest.MonkeyPatch) 
     monkeypatch.setattr(bounds_mod, "w_bar", lambda P, eta, basis=None: float(
         np.linalg.eigvalsh(P if basis is None else basis.T @ P @ basis).max()) * eta)
     s = np.sqrt(20.0)
-    broken = _variant(pb, design, P=design.P / 20, r=design.r / s, d=design.d / s)
+    broken = design_variant(pb, design, P=design.P / 20, r=design.r / s, d=design.d / s)
     assert broken.wbar < design.wbar / s * 0.5  # the patch took effect
     ex = _falsify(pb, broken, "P2")
     assert "measured" in ex.evidence.results["P2"].detail
@@ -87,7 +77,7 @@ def test_sqrt_dropped_from_wbar_breaks_P2(toy, monkeypatch: pytest.MonkeyPatch) 
 
 def test_P_scaled_down_breaks_P5(toy) -> None:  # noqa: ANN001
     _sc, pb, design = toy
-    _falsify(pb, _variant(pb, design, P=design.P / 2), "P5")
+    _falsify(pb, design_variant(pb, design, P=design.P / 2), "P5")
 
 
 def test_kappa_gain_halved_breaks_P5(toy, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
@@ -119,4 +109,4 @@ def test_constraint10_dropped_breaks_P1(toy, monkeypatch: pytest.MonkeyPatch) ->
 
 def test_terminal_set_enlarged_breaks_P5(toy) -> None:  # noqa: ANN001
     _sc, pb, design = toy
-    _falsify(pb, _variant(pb, design, r=2 * design.r, d=2 * design.d), "P5")
+    _falsify(pb, design_variant(pb, design, r=2 * design.r, d=2 * design.d), "P5")
