@@ -16,6 +16,7 @@ import numpy as np
 
 from ..simlog import MODE_FALLBACK
 from .base import Controller, RunContext
+from .stmpc import held_until_event
 
 
 class BoundSTMPC(Controller):
@@ -65,15 +66,4 @@ class BoundSTMPC(Controller):
         """:meth:`act` at ``j``, held to the next trigger or the end of the open-loop input's
         control period."""
         u = np.asarray(self.act(j, x), float)
-        if limit <= 1:
-            return u, 1
-        if self.terminal:
-            return u, self.terminal_hold(j, limit)
-        ctx = self.ctx
-        if self.in_fallback:
-            k = min(self.next_j - j, limit)
-            ctx.log.mode[j + 1:j + k] = MODE_FALLBACK
-            return u, k
-        assert self.plan is not None
-        end = self.plan.j0 + ctx.m * ((j - self.plan.j0) // ctx.m + 1)
-        return u, max(1, min(end, self.next_j, j + limit) - j)
+        return u, held_until_event(self, j, limit)

@@ -23,6 +23,40 @@ from ..trigger import TriggerConfig, decide, grid_steps, trigger_config
 from .base import Controller, RunContext
 
 
+def held_until_event(ctrl: Controller, j: int, limit: int) -> int:
+    """Plant steps (``1 <= k <= limit``) the input of an event-driven controller, just
+    computed by ``act`` at ``j``, stays held: to the next terminal-law update in dual mode,
+    to the next solve attempt ``ctrl.next_j`` in fallback (logging ``mode = 2`` on the held
+    rows), else to the next trigger or the end of the open-loop input's control period.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        The controller (with the attribute ``next_j``, its next event).
+    j : int
+        Plant step.
+    limit : int
+        Largest ``k`` the caller accepts.
+
+    Returns
+    -------
+    int
+        ``k``.
+    """
+    if limit <= 1:
+        return 1
+    if ctrl.terminal:
+        return ctrl.terminal_hold(j, limit)
+    ctx, next_j = ctrl.ctx, ctrl.next_j  # type: ignore[attr-defined]
+    if ctrl.in_fallback:
+        k = min(next_j - j, limit)
+        ctx.log.mode[j + 1:j + k] = MODE_FALLBACK
+        return k
+    assert ctrl.plan is not None
+    end = ctrl.plan.j0 + ctx.m * ((j - ctrl.plan.j0) // ctx.m + 1)  # input changes there
+    return max(1, min(end, next_j, j + limit) - j)
+
+
 class STMPC(Controller):
     """Self-triggered MPC with adaptive sampling (Algorithm 1)."""
 
@@ -68,21 +102,11 @@ class STMPC(Controller):
         law update) or the end of the open-loop input's control period, whichever is first;
         the prediction ``x_hat`` is advanced over them in one call."""
         u = np.asarray(self.act(j, x), float)
-        if limit <= 1:
-            return u, 1
-        if self.terminal:
-            return u, self.terminal_hold(j, limit)
-        ctx = self.ctx
-        if self.in_fallback:
-            k = min(self.next_j - j, limit)
-            ctx.log.mode[j + 1:j + k] = MODE_FALLBACK
-            return u, k
-        assert self.plan is not None and self.x_hat is not None
-        end = self.plan.j0 + ctx.m * ((j - self.plan.j0) // ctx.m + 1)  # input changes there
-        k = min(end, self.next_j) - j
-        k = max(1, min(k, limit))
-        if k > 1:
-            self.x_hat = ctx.nominal_step(self.x_hat, u, k - 1)
+        open_loop = limit > 1 and not self.terminal and not self.in_fallback
+        k = held_until_event(self, j, limit)
+        if open_loop and k > 1:
+            assert self.x_hat is not None
+            self.x_hat = self.ctx.nominal_step(self.x_hat, u, k - 1)
         return u, k
 
     # -- events -----------------------------------------------------------------------------
