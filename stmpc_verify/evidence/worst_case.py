@@ -211,24 +211,18 @@ def _build(pb: Problem, design: Design, ex: Example, tg: Target, eta: float, blo
         t_next, t_end = tg.j1 * h, sol.t0 + N * dt
         X = x
         w0 = ca.DM.zeros(nw)
-        if tg.mode == "c10":  # on the control grid: the OCP's discretisation (candidate())
-            for j in range(tg.node):
-                sj = t_next + j * dt
-                if sj < t_end - 1e-9 * dt:
-                    kk = int(math.floor((sj - sol.t0) / dt + 1e-9))
-                    U = ca.DM(np.clip(sol.u[kk], pb.model.u_lb, pb.model.u_ub))
-                else:
-                    U = _kappa_sx(pb, design, X, sj)
-                X = pb.step(X, U, w0)
-        else:  # off the grid: plant steps, kappa updated every step (candidate_exact())
-            for qq in range(tg.node * m):
-                sq = t_next + qq * h
-                if sq < t_end - 1e-9 * h:
-                    kk = int(math.floor((sq - sol.t0) / dt + 1e-9))
-                    U = ca.DM(np.clip(sol.u[kk], pb.model.u_lb, pb.model.u_ub))
-                else:
-                    U = _kappa_sx(pb, design, X, sq)
-                X = step(X, U, w0)
+        # on the control grid the OCP's discretisation (candidate()); off the grid plant
+        # steps with kappa updated every step (candidate_exact())
+        n_steps, ds, stepper = ((tg.node, dt, pb.step) if tg.mode == "c10"
+                                else (tg.node * m, h, step))
+        for q_ in range(n_steps):
+            sq = t_next + q_ * ds
+            if sq < t_end - 1e-9 * ds:  # the plan's remaining inputs, then kappa
+                kk = int(math.floor((sq - sol.t0) / dt + 1e-9))
+                U = ca.DM(np.clip(sol.u[kk], pb.model.u_lb, pb.model.u_ub))
+            else:
+                U = _kappa_sx(pb, design, X, sq)
+            X = stepper(X, U, w0)
         xdn = np.asarray(pb.reference.state(t_next + tg.node * dt), float).ravel()
         q = _pnorm2(pb, design, _error_sx(pb, X, xdn), xdn)
         kind, thr = "quad", design.d * N / tg.node
