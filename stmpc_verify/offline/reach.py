@@ -1,0 +1,230 @@
+"""Reach-design search: scenario variants along the (horizon, initial offset) trade-off.
+
+docs/bound-forms.md §7.1. A *reach variant* of a scenario keeps its model, reference, weights
+and disturbance shape, and changes only the design levers of a one-step (``N = 1``) design:
+
+* the horizon ``T`` (= ``horizon.control_period``),
+* the initial state at a fraction ``f`` of the paper's offset,
+  ``x0 = x_d(0) + f (x0_paper - x_d(0))`` (:func:`fraction_x0`),
+* ``terminal.alpha`` by the scenario's own rule ``alpha = exp(-c* delta_s / 2)``
+  (:func:`alpha_rule`; A3 then holds with ``delta_min = delta_s``),
+* ``lipschitz.box_halfwidth`` as the exact bounding box of the reachable-error ellipsoid
+  ``{||e||_P <= r + d (N - 1)}`` over the reference rotations, + 2 % (:func:`ellipsoid_box`;
+  the ``lipschitz.set`` check verifies it).
+
+``alpha`` and the box depend on the design (``c*``, ``P``, ``r``), the design does not depend
+on ``x0``: :func:`largest_fraction` bisects ``f`` with the certify pipeline's own H5 stage
+(same seed) and the ``x0``-in-box condition on a fixed design; the caller confirms the result
+with a full ``certify`` run (``scripts/reach_search.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..design import Design
+from ..problem import Problem, build
+from ..scenario import Scenario
+
+#: Relative margin of the Lipschitz box over the exact ellipsoid extents.
+BOX_MARGIN = 0.02
+#: Time-grid points for the ellipsoid extents (the ``lipschitz.set`` check uses 401).
+BOX_TIMES = 4001
+
+
+def fraction_x0(problem: Problem, paper_x0: np.ndarray, f: float) -> list[float]:
+    """``x_d(0) + f (x0_paper - x_d(0))`` (the reach scenarios' initial state).
+
+    Parameters
+    ----------
+    problem : Problem
+        Any problem of the scenario (supplies the reference ``x_d``).
+    paper_x0 : array
+        The paper's initial state.
+    f : float
+        Fraction of the paper's initial offset, ``0 <= f <= 1``.
+
+    Returns
+    -------
+    list of float
+    """
+    xd0 = np.asarray(problem.reference.state(np.array([0.0]))).reshape(-1)
+    return [float(v) for v in xd0 + f * (np.asarray(paper_x0, float) - xd0)]
+
+
+def alpha_rule(c_star: float, delta_s: float, decimals: int = 6) -> float:
+    """``alpha = exp(-c* delta_s / 2)`` rounded to ``decimals`` (the reach scenarios' rule:
+    Assumption 3, docs/math.md §7, holds with ``delta_min = delta_s``).
+
+    Parameters
+    ----------
+    c_star : float
+        ``lambda_min(P^-1 Q)`` of the design.
+    delta_s : float
+        The sensor period ``trigger.sampling_period``.
+    decimals : int
+        Rounding of the shipped value.
+
+    Returns
+    -------
+    float
+    """
+    return round(math.exp(-c_star * delta_s / 2.0), decimals)
+
+
+def ellipsoid_extents(problem: Problem, design: Design, rho: float,
+                      n_times: int = BOX_TIMES) -> np.ndarray:
+    """Exact half-extents ``max_t rho sqrt((T(t)^T P^-1 T(t))_ii)`` of the error ellipsoid
+    ``{||T(t) x_e||_P <= rho}`` over the reference rotations ``T(t) = T(x_d(t))``,
+    ``t`` in ``[0, simulation.duration + T]`` (docs/bound-forms.md §7.1).
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+        Supplies ``P`` and the frame.
+    rho : float
+        P-norm radius (``r + d (N - 1)``, :func:`stmpc_verify.conditions.lipschitz.
+        reachable_radius`).
+    n_times : int
+        Points of the time grid.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(nx,)`` half-extents.
+    """
+    times = np.linspace(0.0, problem.scenario.simulation.duration + problem.T, n_times)
+    xd = np.asarray(problem.reference.state(times)).T
+    Pinv = np.linalg.inv(design.P)
+    diag = np.array([np.diag(F.T @ Pinv @ F)
+                     for F in (design.frame_matrix(problem, x) for x in xd)])
+    return rho * np.sqrt(np.clip(diag, 0.0, None)).max(axis=0)
+
+
+def ellipsoid_box(problem: Problem, design: Design, rho: float, *,
+                  margin: float = BOX_MARGIN, digits: int = 4) -> list[float]:
+    """``lipschitz.box_halfwidth``: :func:`ellipsoid_extents` ``x (1 + margin)``, rounded
+    *up* to ``digits`` significant digits (the box never shrinks below the margin).
+
+    Returns
+    -------
+    list of float
+    """
+    ext = ellipsoid_extents(problem, design, rho) * (1.0 + margin)
+    out = []
+    for v in ext:
+        scale = 10.0 ** (digits - 1 - math.floor(math.log10(v)))
+        out.append(float(math.ceil(v * scale * (1 - 1e-12)) / scale))
+    return out
+
+
+def reach_variant(base: Scenario, *, T: float, x0: list[float] | None = None,
+                  alpha: float | None = None, box: list[float] | None = None,
+                  eta: float | None = None, name: str | None = None) -> Scenario:
+    """The one-step (``N = 1``) variant of ``base`` with horizon ``T = control_period``.
+
+    Parameters
+    ----------
+    base : Scenario
+    T : float
+        Horizon and control period (a whole number of plant steps; checked by
+        :func:`stmpc_verify.problem.build`).
+    x0, alpha, box, eta : optional
+        ``x0``, ``terminal.alpha``, ``lipschitz.box_halfwidth``, ``disturbance.eta``
+        (unchanged when ``None``).
+    name : str, optional
+        Scenario name (default ``base.name``).
+
+    Returns
+    -------
+    Scenario
+    """
+    up: dict[str, Any] = {"horizon.T": float(T), "horizon.control_period": float(T)}
+    if x0 is not None:
+        up["x0"] = [float(v) for v in x0]
+    if alpha is not None:   # r is the toolkit's initial value; d follows (d = alpha r)
+        up["terminal.alpha"] = float(alpha)
+        up["terminal.d"] = float(alpha) * float(base.terminal.r)
+    if box is not None:
+        up["lipschitz.box_halfwidth"] = [float(v) for v in box]
+    if eta is not None:
+        up["disturbance.eta"] = float(eta)
+    if name is not None:
+        up["name"] = name
+    return base.with_updates(up)
+
+
+def x0_in_box(problem: Problem, box: list[float]) -> bool:
+    """Whether the initial error ``x0 - x_d(0)`` lies in the reference box ``|z_i| <= h_i``
+    (the ``x0`` part of ``lipschitz.set``)."""
+    e0 = problem.error(problem.x0, 0.0)
+    return bool(np.all(np.abs(e0) <= np.asarray(box, float)))
+
+
+def h5_holds(problem: Problem, design: Design, seed: int) -> tuple[bool, dict[str, Any]]:
+    """The certify pipeline's H5 stage (hard OCP feasible at ``x0``, multi-start) on a fixed
+    design, with the seed ``certify(seed=seed)`` gives it.
+
+    Returns
+    -------
+    (bool, dict)
+        Verdict ``holds`` and the check's data (feasible starts, slack).
+    """
+    from ..certify.common import StageData, seeds
+    from ..certify.h5_stage import h5_checks
+
+    data = StageData()
+    h5_checks(problem, design, seeds(seed, 3)[1], data)
+    chk = data.checks[-1]
+    return chk.verdict == "holds", {"value": chk.value, "data": chk.data}
+
+
+def largest_fraction(ok: Callable[[int], bool], hi: int, lo: int = 0) -> int:
+    """Largest integer ``k`` in ``[lo, hi]`` with ``ok(k)``, by bisection, assuming ``ok`` is
+    monotone (true up to a switch, false after it); ``ok(lo)`` is assumed true.
+
+    Parameters
+    ----------
+    ok : callable
+        Predicate on the integer step (e.g. ``f = k / 1000``).
+    hi, lo : int
+        Bracket.
+
+    Returns
+    -------
+    int
+        ``lo`` if ``ok`` fails everywhere above it.
+    """
+    if ok(hi):
+        return hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def fraction_variant_ok(base: Scenario, design: Design, *, T: float, paper_x0: np.ndarray,
+                        box: list[float], alpha: float, seed: int
+                        ) -> Callable[[float], tuple[bool, dict[str, Any]]]:
+    """A predicate ``f -> (ok, info)``: ``x0`` at fraction ``f`` lies in the box and H5 holds
+    there (:func:`h5_holds`) for the fixed ``design``."""
+    ref_problem = build(reach_variant(base, T=T, alpha=alpha, box=box))
+
+    def check(f: float) -> tuple[bool, dict[str, Any]]:
+        x0 = fraction_x0(ref_problem, paper_x0, f)
+        pb = build(reach_variant(base, T=T, x0=x0, alpha=alpha, box=box))
+        inside = x0_in_box(pb, box)
+        if not inside:
+            return False, {"f": f, "x0_in_box": False}
+        ok, info = h5_holds(pb, design, seed)
+        return ok, {"f": f, "x0_in_box": True, "h5": ok, **info}
+
+    return check
