@@ -21,17 +21,27 @@ from stmpc_verify import load_problem
 from stmpc_verify.controllers import CONTROLLERS, STMPC
 from stmpc_verify.design import Design
 from stmpc_verify.problem import build
+from stmpc_verify.scenario import load_scenario
 from stmpc_verify.simlog import SimLog
 from stmpc_verify.simulate import simulate
 from tests.controllers.test_controllers import lqr_reference_design
 
 GOLDEN = Path(__file__).parent / "data" / "runtime" / "paper-case1-reach-4s.json"
 TOL = 1e-12
+#: The scenario inputs of the golden run (paper-case1-reach as of f174bbc) that the shipped
+#: scenario has since changed (docs/bound-forms.md §7.1: T = 0.03 s, x0 at 0.073 of the offset);
+#: the design comes from the golden file itself.
+GOLDEN_INPUTS = {"x0": [0.0, 0.035, 1.139604050424147, 0.6592721013409453, 0.0, 0.0],
+                 "horizon.T": 0.05, "horizon.control_period": 0.05}
 
 
 @pytest.fixture(scope="module")
 def golden() -> dict:
     return json.loads(GOLDEN.read_text())
+
+
+def _golden_problem(golden: dict):  # noqa: ANN202
+    return build(load_scenario(golden["scenario"]).with_updates(GOLDEN_INPUTS))
 
 
 def _mismatches(log: SimLog, ref: dict) -> list[str]:
@@ -60,7 +70,7 @@ def _mismatches(log: SimLog, ref: dict) -> list[str]:
 
 @pytest.mark.parametrize("backend", ["ipopt", "fast"])
 def test_reach_log_equals_the_log_before_the_optimisation(golden, backend) -> None:  # noqa: ANN001
-    pb = load_problem(golden["scenario"])
+    pb = _golden_problem(golden)
     design = Design.from_data(golden["design"])
     # the golden run used the scenario's eta of its day, which was the design's eta (the
     # shipped scenario has since moved to half of a larger eta_max)
@@ -71,7 +81,7 @@ def test_reach_log_equals_the_log_before_the_optimisation(golden, backend) -> No
 
 def test_golden_comparison_detects_a_changed_run(golden) -> None:  # noqa: ANN001
     """The comparison can fail: the same run without disturbance differs from the golden."""
-    pb = load_problem(golden["scenario"])
+    pb = _golden_problem(golden)
     design = Design.from_data(golden["design"])
     log = simulate(pb, design, "stmpc", duration=golden["duration"], backend="fast",
                    eta=0.0).log

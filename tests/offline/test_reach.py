@@ -66,10 +66,10 @@ def test_alpha_rule() -> None:
 
 def test_reach_variant_changes_only_its_levers(base) -> None:  # noqa: ANN001
     box = [0.05, 0.05, 0.3, 0.3, 0.2, 1.6]
-    v = reach_variant(base, T=0.03, x0=[0.0, 0.01, 1.1, 0.63, 0.0, 0.0], alpha=0.9999,
+    v = reach_variant(base, T=0.04, x0=[0.0, 0.01, 1.1, 0.63, 0.0, 0.0], alpha=0.9999,
                       box=box, eta=1e-4)
     pb = build(v)
-    assert pb.T == pytest.approx(0.03) and pb.dt == pytest.approx(0.03) and pb.N == 1
+    assert pb.T == pytest.approx(0.04) and pb.dt == pytest.approx(0.04) and pb.N == 1
     assert v.x0 == [0.0, 0.01, 1.1, 0.63, 0.0, 0.0]
     assert v.terminal.alpha == 0.9999 and v.lipschitz.box_halfwidth == box
     assert v.disturbance.eta == 1e-4
@@ -78,7 +78,7 @@ def test_reach_variant_changes_only_its_levers(base) -> None:  # noqa: ANN001
     assert changed == {"x0", "horizon", "terminal", "lipschitz", "disturbance"}
     assert {k for k in a["terminal"] if a["terminal"][k] != b["terminal"][k]} == {"alpha", "d"}
     assert b["terminal"]["d"] == pytest.approx(0.9999 * a["terminal"]["r"], rel=1e-12)
-    assert reach_variant(base, T=0.05).to_data() == base.to_data()   # no change at base's T
+    assert reach_variant(base, T=base.horizon.T).to_data() == base.to_data()   # no change
 
 
 def test_ellipsoid_extents_oracle_diagonal_P(problem) -> None:  # noqa: ANN001
@@ -156,3 +156,19 @@ def test_h5_predicate_on_the_reach_design(base, problem) -> None:  # noqa: ANN00
                                  alpha=base.terminal.alpha, seed=0)
     res, info = ok_big(1.0)
     assert not res and info["x0_in_box"] and info["h5"] is False
+
+
+def test_shipped_reach_scenario_follows_its_rules(base, problem) -> None:  # noqa: ANN001
+    """paper-case1-reach's x0 is the 0.073 fraction of the paper's offset and lies in its
+    box (docs/bound-forms.md §7.1); its alpha and box are the rules applied to the design of
+    its certificate (c*, P and r do not depend on x0 or the box)."""
+    paper = np.asarray(load_scenario("paper-case1").x0)
+    assert np.allclose(base.x0, fraction_x0(problem, paper, 0.073), rtol=0, atol=1e-15)
+    assert x0_in_box(problem, list(base.lipschitz.box_halfwidth))
+    assert not x0_in_box(problem, [0.99 * h for h in base.lipschitz.box_halfwidth][:1]
+                         + [0.0365 * 0.99] + list(base.lipschitz.box_halfwidth)[2:])
+    cert = json.loads((ROOT / "certificates" / f"{BASE}.json").read_text())
+    q = cert["quantities"]
+    d = Design.from_data(q["design"])
+    assert alpha_rule(q["c_star"], base.trigger.sampling_period) == base.terminal.alpha
+    assert ellipsoid_box(problem, d, d.r) == list(base.lipschitz.box_halfwidth)
