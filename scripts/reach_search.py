@@ -17,13 +17,16 @@ For a scenario (default ``paper-case1-reach``) and each control period ``T`` (``
 4. for a certified result, runs ``simulate`` (``stmpc``, the scenario's seed and backend) at
    ``eta = eta_max / 2``: OCP solves before ``X_r``, soft solves, failures.
 
+With ``--scan`` it also evaluates the step-2 predicate at every grid point up to the box limit
+and records whether the feasible points form an initial segment (the bisection's assumption).
+
 ``x0 = x_d(0) + f (x0_paper - x_d(0))`` with ``x0_paper`` the x0 of ``--paper`` (default
 ``paper-case1``). Results go to ``--out`` (JSON) and a Markdown table on stdout. Method and the
 measured table: docs/bound-forms.md §7.1.
 
 Run (from the repository root, ~2 certify runs per period)::
 
-    python scripts/reach_search.py --periods 0.05,0.04,0.03,0.02 --out reach-search.json
+    python scripts/reach_search.py --periods 0.05,0.04,0.03,0.02 --scan --out reach-search.json
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ def _design_rules(sc: Scenario, cert: Any) -> tuple[Design, float, list[float]]:
 
 
 def search_period(base: Scenario, paper_x0: np.ndarray, T: float, *, f_steps: int,
-                  seed: int, max_rounds: int, log: Any) -> dict[str, Any]:
+                  seed: int, max_rounds: int, log: Any, scan: bool = False) -> dict[str, Any]:
     """Steps 1-4 of the module docstring for one control period."""
     alpha = base.terminal.alpha
     box = list(base.lipschitz.box_halfwidth)
@@ -109,6 +112,12 @@ def search_period(base: Scenario, paper_x0: np.ndarray, T: float, *, f_steps: in
         k_hi = min(f_steps, int(np.floor(f_box * f_steps)))
         k = largest_fraction(ok_k, k_hi) if k_hi > 0 else 0
         f = k / f_steps
+        if scan:   # the bisection assumes a monotone predicate: test it on the whole grid
+            feas = [j for j in range(k_hi + 1) if ok(j / f_steps)[0]]
+            out["scan"] = {"k_hi": k_hi, "feasible": len(feas),
+                           "initial_segment": feas == list(range(len(feas))),
+                           "largest": max(feas) if feas else None}
+            log(f"  scan: {out['scan']}")
         eta = 0.5 * float(cert.quantities["eta_max"])
         sc = reach_variant(base, T=T, x0=fraction_x0(ref, paper_x0, f), alpha=alpha_new,
                            box=box_new, eta=eta)
@@ -144,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--f-steps", type=int, default=1000, help="f grid 1/f_steps")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--rounds", type=int, default=3, help="most alpha/box rounds")
+    ap.add_argument("--scan", action="store_true",
+                    help="also evaluate every f on the grid up to the box limit (monotonicity)")
     ap.add_argument("--out", default="reach-search.json")
     a = ap.parse_args(argv)
     base = load_scenario(a.scenario)
@@ -151,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for T in (float(t) for t in a.periods.split(",")):
         results.append(search_period(base, paper_x0, T, f_steps=a.f_steps, seed=a.seed,
-                                     max_rounds=a.rounds,
+                                     max_rounds=a.rounds, scan=a.scan,
                                      log=lambda s: print(s, file=sys.stderr, flush=True)))
         atomic_write_json(a.out, {"scenario": a.scenario, "paper": a.paper, "seed": a.seed,
                                   "f_steps": a.f_steps, "results": results})
