@@ -211,6 +211,10 @@ class TerminalSpec(_Strict):
         "(A2.region); 'sound' = the ray-wise Taylor bound of docs/sound-region.md")
     sound_budget: float = Field(20.0, gt=0, le=3600, description="seconds for the sound "
                                 "level's branch and bound (docs/sound-region.md §6)")
+    sound_evals: int | None = Field(None, ge=1, description="leaf evaluations for the sound "
+                                    "level's branch and bound: a budget that does not depend "
+                                    "on the machine (docs/sound-region.md §8); the seconds of "
+                                    "sound_budget stay a cap")
 
     @model_validator(mode="after")
     def _two_of_three(self) -> TerminalSpec:

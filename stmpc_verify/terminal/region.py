@@ -358,12 +358,20 @@ def assumption2_evidence(problem: Problem | TerminalSystem, P: np.ndarray, K: np
                 w.update(max_value=s["max_value"], argmax_e=s["argmax_e"],
                          argmax_t=s["argmax_t"], holds=s["holds"])
     if "sound" in levels:
-        out["sound"] = _sound_at(system, P, K, r, _budget(ts), ray=_ray_on(ts))
+        out["sound"] = _sound_at(system, P, K, r, _budget(ts), ray=_ray_on(ts),
+                                 max_evals=_evals(ts))
     return out
 
 
 def _budget(tsp: Any) -> float:
     return float(tsp.sound_budget) if tsp is not None else 20.0
+
+
+def _evals(tsp: Any) -> int:
+    """``terminal.sound_evals``: the leaf-evaluation budget of the ray-wise branch and bound
+    (deterministic, unlike the seconds of ``sound_budget``; docs/sound-region.md §8)."""
+    n = getattr(tsp, "sound_evals", None) if tsp is not None else None
+    return 10_000_000 if n is None else int(n)
 
 
 def _ray_on(tsp: Any) -> bool:
@@ -373,7 +381,7 @@ def _ray_on(tsp: Any) -> bool:
 
 
 def _sound_at(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
-              budget: float, ray: bool = True) -> dict[str, Any]:
+              budget: float, ray: bool = True, max_evals: int = 10_000_000) -> dict[str, Any]:
     """``sound`` evidence at ``r``: the box-Hessian test, then the ray-wise Taylor branch and
     bound of docs/sound-region.md when the first does not pass (either proof suffices)."""
     from .region_sound import sound_radius
@@ -381,7 +389,7 @@ def _sound_at(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
     rec = assumption2_sound(system, P, K, r)
     if rec.get("verdict") == "holds" or not ray:
         return rec
-    ray = sound_radius(system, P, K, r, time_budget=budget)
+    ray = sound_radius(system, P, K, r, time_budget=budget, max_evals=max_evals)
     ray["box_hessian"] = {k: rec.get(k) for k in ("verdict", "max_value", "reason")}
     if ray["verdict"] == "inconclusive" and rec.get("verdict") != "inconclusive":
         ray["verdict"] = rec["verdict"]   # the box test decided "fails-test"
@@ -458,10 +466,10 @@ class RegionResult:
 
 
 def _ray_sound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
-               budget: float) -> dict[str, Any]:
+               budget: float, max_evals: int = 10_000_000) -> dict[str, Any]:
     from .region_sound import sound_radius
 
-    return sound_radius(system, P, K, r, time_budget=budget)
+    return sound_radius(system, P, K, r, time_budget=budget, max_evals=max_evals)
 
 
 def _jsonable(obj: Any) -> Any:
@@ -600,7 +608,7 @@ def terminal_region(problem: Problem | TerminalSystem, P: np.ndarray, K: np.ndar
                 break
             r_try *= SOUND_SHRINK
         r_cap = min(float(r_u), float(rs.get("worst-case-search") or r_s))
-        ray = (_ray_sound(system, P, K, r_cap, _budget(tsp))
+        ray = (_ray_sound(system, P, K, r_cap, _budget(tsp), _evals(tsp))
                if r_cap > 0 and _ray_on(tsp) else None)
         if ray is not None and ray.get("r") and ray["r"] > (rs["sound"] or 0.0):
             rs["sound"] = float(ray["r"])

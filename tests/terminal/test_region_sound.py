@@ -300,3 +300,23 @@ def test_exact_zero_products_keep_their_sign_in_the_numpy_evaluator() -> None:
     assert not failed.any()
     assert p[1].item() == 0.0 and sg[1].item() == 0.0 and q[1].item() == 0.0
     assert p[0].item() <= -1.0 and q[0].item() < -1.0 / 3.0
+
+
+def test_evaluation_budget_makes_the_radius_independent_of_the_clock() -> None:
+    """``terminal.sound_evals`` (docs/sound-region.md §8): the same leaf-evaluation budget gives
+    the same proved radius on two runs, and a larger budget never proves less."""
+    from stmpc_verify.terminal.region import _evals
+
+    sysm, P, K = _damped()
+    kw = {"time_budget": 600.0, "batch": 16}
+    a = sound_radius(sysm, P, K, 5.0, max_evals=100, **kw)
+    b = sound_radius(sysm, P, K, 5.0, max_evals=100, **kw)
+    more = sound_radius(sysm, P, K, 5.0, max_evals=200, **kw)
+    assert a["r"] == b["r"] and a["evals"] == b["evals"] and a["limiting"] == b["limiting"]
+    assert "leaf evaluations" in a["stopped"]
+    assert more["r"] >= a["r"] and more["evals"] > a["evals"]
+
+    class _Spec:
+        sound_evals = 123
+
+    assert _evals(_Spec()) == 123 and _evals(None) == 10_000_000
