@@ -3,6 +3,7 @@ Lemma 2, Assumption 3, H1-H3, Theorem 1) and the certificate's quantities."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -17,7 +18,19 @@ from .common import StageData, finite_or_none
 def closed_forms(problem: Problem, design: Design, fc: dict[str, Any],
                  lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
     """Evaluate every closed-form check of ``design`` into ``data`` and return their inputs."""
-    inp = ClosedFormInputs(
+    inp = closed_form_inputs(problem, design, fc, lhs, data)
+    checks = closed_form_checks(inp)
+    if problem.scenario.trigger.threshold == "time-varying":
+        checks = [_not_for_time_varying(c) for c in checks]
+    data.checks.extend(checks)
+    data.quantities["closed_form_inputs"] = _inp_data(inp)
+    return inp
+
+
+def closed_form_inputs(problem: Problem, design: Design, fc: dict[str, Any],
+                       lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
+    """The inputs of the closed-form checks (no check is evaluated)."""
+    return ClosedFormInputs(
         r=design.r, d=design.d, T=problem.T, eta=design.eta, L=design.L,
         L_label=design.L_source, L_evidence=Evidence(design.L_evidence.check_level),
         lam_max_P=fc["lam_max_P"], lam_min_P=fc["lam_min_P"],
@@ -30,12 +43,34 @@ def closed_forms(problem: Problem, design: Design, fc: dict[str, Any],
         mu_label=str(data.quantities.get("lipschitz", {}).get("used_mu", {}).get("source", "")),
         mu_evidence=(None if design.mu_evidence is None
                      else Evidence(design.mu_evidence.check_level)))
-    checks = closed_form_checks(inp)
-    if problem.scenario.trigger.threshold == "time-varying":
-        checks = [_not_for_time_varying(c) for c in checks]
-    data.checks.extend(checks)
+
+
+def overflow_inputs(problem: Problem, design: Design, fc: dict[str, Any],
+                    lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
+    """The inputs of closed forms that overflowed (:func:`overflow_reason`), recorded in
+    ``data`` without any check."""
+    inp = closed_form_inputs(problem, design, fc, lhs, data)
     data.quantities["closed_form_inputs"] = _inp_data(inp)
     return inp
+
+
+#: Prefix of the reason given to the closed-form checks whose arithmetic left the double range.
+OVERFLOW_REASON = "not computed: the closed forms overflow the double range"
+
+
+def overflow_reason(problem: Problem, design: Design, exc: BaseException) -> str:
+    """Why the closed forms could not be evaluated in double precision (``e^{g T}`` past
+    ``1.8e308``), with the exponents that decide it: ``g T`` for the growth constant of the
+    bound form in use (``mu`` for ``lognorm``) and for ``L``, and ``log10`` of the consistent
+    threshold ``theta = (r - d) e^{-g T}`` (rule (14); docs/bound-forms.md §2, §7).  The
+    checks are then ``inconclusive``, never ``holds`` or ``fails``."""
+    T = float(problem.T)
+    g, L = float(design.growth), float(design.L)
+    rd = design.r - design.d
+    log10_theta = (math.log10(rd) - g * T / math.log(10)) if rd > 0 else -math.inf
+    return (f"{OVERFLOW_REASON} ({exc}): growth {g:.4g} x T {T:.4g} = {g * T:.4g}, "
+            f"L T = {L * T:.4g}; theta = (r - d) e^(-growth T) = 10^{log10_theta:.1f} "
+            f"(smallest positive double 4.9e-324; double resolution at unit scale 2.2e-16)")
 
 
 def _not_for_time_varying(c: Check) -> Check:
@@ -95,7 +130,11 @@ def x0_error_P(problem: Problem, design: Design) -> float:
 
 def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
                 data: StageData) -> dict[str, Any]:
-    dms = delta_min_readings(inp)
+    try:
+        dms: dict[str, float | None] = dict(delta_min_readings(inp))
+    except OverflowError:   # e^{L T} past the double range: not computed (overflow_reason)
+        dms = dict.fromkeys(["paper-literal", "gronwall", "paper-linexp"]
+                            + ([] if inp.mu is None else ["lognorm"]))
     q: dict[str, Any] = {
         "P": design.P.tolist(), "K": design.K.tolist(), "frame": design.frame,
         "r": design.r, "alpha": design.alpha, "d": design.d, "eta": design.eta,
@@ -109,7 +148,8 @@ def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
         "x0_error_P": x0_error_P(problem, design),
         "eig_Q": np.linalg.eigvalsh(problem.Q).tolist(),
         "paper_P": None if problem.P_given is None else problem.P_given.tolist(),
-        "delta_min": {k: {"value": finite_or_none(v), "capped": finite_or_none(min(v, problem.T))}
+        "delta_min": {k: ({"value": None, "capped": None} if v is None else
+                          {"value": finite_or_none(v), "capped": finite_or_none(min(v, problem.T))})
                       for k, v in dms.items()},
         "design": design.to_data(),
     }

@@ -6,6 +6,12 @@ fallback: the multi-start is the search, and a start counts as feasible only whe
 and passed the numpy re-check of every constraint); the soft solve that supplies the slack of
 a failed H5 keeps the fallback, so its slack is always that of a converged solve (IPOPT's when
 the fast solve fails).  The backend of each start is recorded.
+
+When every start fails and the soft OCP reaches slack ``<= H5_TOL`` (its optimum satisfies
+constraint (10) to the tolerance), one more hard start is solved from the soft optimum
+(``"warm": "soft"`` in its record; fast backend, no fallback): on long horizons the fast
+backend's iteration cap stops the cold starts before they converge (docs/bound-forms.md §7.1).
+That start counts, as every start does, only when it converged and passed the re-check.
 """
 
 from __future__ import annotations
@@ -22,6 +28,10 @@ from .common import StageData
 
 #: OCP backend of the H5 multi-start (docs/perf.md §4).
 H5_BACKEND = "fast"
+
+#: Feasibility tolerance of H5 (the default of
+#: :func:`~stmpc_verify.conditions.h5_initial_feasibility`).
+H5_TOL = 1e-6
 
 
 # -- stage 5: H5 ---------------------------------------------------------------------------
@@ -62,5 +72,16 @@ def h5_checks(problem: Problem, design: Design, seed: int, data: StageData) -> N
                                       "backend": ssol.backend,
                                       "slack": float(ssol.slack),
                                       "slacks": np.asarray(ssol.slacks, float).tolist()}
+        if slack is not None and slack <= H5_TOL:   # polish the soft optimum in the hard OCP
+            try:
+                sol = ocp.solve(x0, 0.0, warm=ssol, fallback=False)
+                starts.append({"success": bool(sol.success), "status": sol.status,
+                               "backend": sol.backend, "warm": "soft",
+                               "violation": float(sol.violation), "cost": float(sol.cost),
+                               "iterations": int(sol.iterations)})
+            except SolverError as exc:
+                starts.append({"success": False, "status": f"error: {exc}", "warm": "soft",
+                               "violation": math.inf})
     data.quantities["h5_starts"] = starts
-    data.checks.append(h5_initial_feasibility(starts=starts, slack=slack, seed=seed))
+    data.checks.append(h5_initial_feasibility(starts=starts, slack=slack, tol=H5_TOL,
+                                              seed=seed))

@@ -38,14 +38,14 @@ from ..certificate import (
     inconclusive_check,
     required_checks,
 )
-from ..conditions import h5_initial_feasibility, lyapunov_region
+from ..conditions import ClosedFormInputs, h5_initial_feasibility, lyapunov_region
 from ..errors import ScenarioError, SolverError
 from ..offline.design import design_from_terminal
 from ..problem import build
 from ..progress import ProgressCallback
 from ..progress import Stages as _Stages
 from ..scenario import Scenario, load_scenario
-from .closed_forms import closed_forms, quantities
+from .closed_forms import closed_forms, overflow_inputs, overflow_reason, quantities
 from .common import THEOREM1_SAMPLES, VERSIONED, StageData, seeds
 from .eta_search import eta_and_map
 from .h5_stage import h5_checks
@@ -128,6 +128,17 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
         if fail_fast and _required_failed(data, bound):
             raise _FailFast
 
+    overflow: list[str] = []
+
+    def guarded(into: StageData) -> ClosedFormInputs:
+        """The probe's closed forms; past the double range only their inputs (the reason in
+        ``overflow``)."""
+        try:
+            return closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON}, into)
+        except OverflowError as exc:
+            overflow.append(overflow_reason(problem, design, exc))
+            return overflow_inputs(problem, design, fc, {"reason": FAIL_FAST_REASON}, into)
+
     try:
         with st.stage("problem", f"building {sc.name}"):
             problem = build(sc)
@@ -151,8 +162,7 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             # is left out of this probe); a required one that fails stops the pipeline here,
             # and the certificate then carries every check the probe evaluated
             with st.stage("closed-forms-probe", "closed forms before the OCP stages"):
-                probe_inp = closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON},
-                                     probe)
+                probe_inp = guarded(probe)
             req = required_checks(bound)
             if any(c.verdict == "fails" and c.id in req for c in probe.checks
                    if not c.id.startswith("theorem1")):
@@ -185,12 +195,16 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
                 lhs = {"reason": f"OCP error: {exc!r}"}
         region_r = data.quantities.get("region", {}).get("r_by_level", {})
         with st.stage("closed-forms", "closed forms, eta_max, (r, eta) map"):
-            inp = closed_forms(problem, design, fc, lhs, data)
-            eta_and_map(problem, design, fc, inp, data, region_r)
+            try:
+                inp = closed_forms(problem, design, fc, lhs, data)
+                eta_and_map(problem, design, fc, inp, data, region_r)
+            except OverflowError as exc:   # e^{g T} past the double range: inconclusive
+                overflow.append(overflow_reason(problem, design, exc))
+                inp = overflow_inputs(problem, design, fc, lhs, data)
     except _FailFast:
         if inp is None and probe_inp is None and fc is not None:
             # stopped before the probe: its closed forms are cheap and give the quantities
-            probe_inp = closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON}, probe)
+            probe_inp = guarded(probe)
             data.checks.extend(c for c in probe.checks if not c.id.startswith("theorem1"))
         if inp is None and probe_inp is not None:   # quantities of the design, no eta search
             inp = probe_inp
@@ -207,6 +221,16 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
                 data.checks.append(inconclusive_check(
                     id=cid, condition=cid, form="toolkit", title=cid, equation="",
                     formula="", sense="<=", method="not evaluated", reason=FAIL_FAST_REASON))
+    if overflow:   # the closed forms could not be evaluated: their checks are inconclusive
+        data.notes.append(overflow[0])
+        data.quantities.update({"eta_max": None, "eta_max_closed_form": None,
+                                "eta_max_per_check": {}, "eta_max_blockers": [overflow[0]]})
+        done = {c.id for c in data.checks}
+        for cid in required_checks(bound):
+            if cid not in done:
+                data.checks.append(inconclusive_check(
+                    id=cid, condition=cid, form="toolkit", title=cid, equation="",
+                    formula="", sense="<=", method="not evaluated", reason=overflow[0]))
     verdict, reasons = certificate_verdict(data.checks, bound)
     q = (quantities(problem, design, inp, data) if inp is not None
          else {**({"design": design.to_data()} if design is not None else {}),
