@@ -10,7 +10,7 @@ the fast solve fails).  The backend of each start is recorded.
 When every start fails and the soft OCP reaches slack ``<= H5_TOL`` (its optimum satisfies
 constraint (10) to the tolerance), one more hard start is solved from the soft optimum
 (``"warm": "soft"`` in its record; fast backend, no fallback): on long horizons the fast
-backend's iteration cap stops the cold starts before they converge (docs/bound-forms.md §7.1).
+backend's iteration cap stops the cold starts before they converge (docs/bound-forms.md §7.2).
 That start counts, as every start does, only when it converged and passed the re-check.
 """
 

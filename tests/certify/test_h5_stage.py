@@ -1,4 +1,4 @@
-"""Stage ``h5``: the hard start polished from the soft optimum (docs/bound-forms.md §7.1).
+"""Stage ``h5``: the hard start polished from the soft optimum (docs/bound-forms.md §7.2).
 
 The OCP is replaced by a stand-in whose cold hard solves always fail (as the fast backend's
 iteration cap does on the 55-node Case-I horizon) and whose hard solve from the soft optimum

@@ -1,4 +1,4 @@
-"""Closed forms past the double range (docs/bound-forms.md §7.1): ``e^{L T}`` above 1.8e308
+"""Closed forms past the double range (docs/bound-forms.md §7.2): ``e^{L T}`` above 1.8e308
 makes every closed-form check ``inconclusive`` with the exponent in the reason; the pipeline
 neither crashes nor lets such a check hold."""
 
