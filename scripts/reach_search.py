@@ -71,17 +71,21 @@ def _summary(cert: Any) -> dict[str, Any]:
             "lipschitz.set": by["lipschitz.set"].value if "lipschitz.set" in by else None}
 
 
-def _design_rules(sc: Scenario, cert: Any) -> tuple[Design, float, list[float]]:
-    """The certificate's design, the alpha rule and the ellipsoid box it implies."""
+def _design_rules(sc: Scenario, cert: Any, alpha_decimals: int = 6
+                  ) -> tuple[Design, float, list[float]]:
+    """The certificate's design, the alpha rule (rounded to ``alpha_decimals``) and the
+    ellipsoid box it implies."""
     pb = build(sc)
     design = Design.from_data(cert.quantities["design"])
-    alpha = alpha_rule(float(cert.quantities["c_star"]), sc.trigger.sampling_period)
+    alpha = alpha_rule(float(cert.quantities["c_star"]), sc.trigger.sampling_period,
+                       decimals=alpha_decimals)
     box = ellipsoid_box(pb, design, reachable_radius(design.r, design.d, pb.N))
     return design, alpha, box
 
 
 def search_period(base: Scenario, paper_x0: np.ndarray, T: float, *, f_steps: int,
-                  seed: int, max_rounds: int, log: Any, scan: bool = False) -> dict[str, Any]:
+                  seed: int, max_rounds: int, log: Any, scan: bool = False,
+                  alpha_decimals: int = 6) -> dict[str, Any]:
     """Steps 1-4 of the module docstring for one control period."""
     alpha = base.terminal.alpha
     box = list(base.lipschitz.box_halfwidth)
@@ -93,7 +97,7 @@ def search_period(base: Scenario, paper_x0: np.ndarray, T: float, *, f_steps: in
     log(f"T={T}: f=0 {cert.verdict} eta_max={cert.quantities.get('eta_max')}")
     e_paper = np.abs(ref.error(np.asarray(paper_x0, float), 0.0))
     for _ in range(max_rounds):
-        design, alpha_new, box_new = _design_rules(sc, cert)
+        design, alpha_new, box_new = _design_rules(sc, cert, alpha_decimals)
         if design.d <= 0 or cert.quantities.get("eta_max") is None:
             out["stopped"] = "no design / no eta_max at f = 0"
             return out
@@ -129,7 +133,7 @@ def search_period(base: Scenario, paper_x0: np.ndarray, T: float, *, f_steps: in
         out["rounds"].append({"f": f, "f_box": f_box, "alpha": alpha_new, "box": box_new,
                               "probes": probes, **_summary(cert)})
         log(f"T={T}: f={f} {cert.verdict} eta_max={emax} {cert.verdict_reasons}")
-        _, a2, b2 = _design_rules(sc, cert)
+        _, a2, b2 = _design_rules(sc, cert, alpha_decimals)
         if a2 == alpha_new and b2 == box_new:
             break
     out["final"] = out["rounds"][-1]
@@ -155,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="most alpha/box rounds")
     ap.add_argument("--scan", action="store_true",
                     help="also evaluate every f on the grid up to the box limit (monotonicity)")
+    ap.add_argument("--alpha-decimals", type=int, default=6,
+                    help="decimals of the alpha rule (Case II's c* ~ 1.5e-3 needs 7)")
     ap.add_argument("--out", default="reach-search.json")
     a = ap.parse_args(argv)
     base = load_scenario(a.scenario)
@@ -163,16 +169,19 @@ def main(argv: list[str] | None = None) -> int:
     for T in (float(t) for t in a.periods.split(",")):
         results.append(search_period(base, paper_x0, T, f_steps=a.f_steps, seed=a.seed,
                                      max_rounds=a.rounds, scan=a.scan,
+                                     alpha_decimals=a.alpha_decimals,
                                      log=lambda s: print(s, file=sys.stderr, flush=True)))
         atomic_write_json(a.out, {"scenario": a.scenario, "paper": a.paper, "seed": a.seed,
-                                  "f_steps": a.f_steps, "results": results})
+                                  "f_steps": a.f_steps, "alpha_decimals": a.alpha_decimals,
+                                  "results": results})
     print("| T (s) | largest f | verdict | eta_max | binding | solves before X_r "
           "| soft / failed |")
     print("|---|---|---|---|---|---|---|")
     for r in results:
         fin = r.get("final", r["rounds"][-1])
         sim = r.get("simulate") or {}
-        print(f"| {r['T']} | {fin['f']} | {fin['verdict']} | {fin['eta_max']:.4g} | "
+        emax = "-" if fin["eta_max"] is None else f"{fin['eta_max']:.4g}"
+        print(f"| {r['T']} | {fin['f']} | {fin['verdict']} | {emax} | "
               f"{', '.join(fin['binding'])} | {sim.get('solves_before_Xr', '-')} | "
               f"{sim.get('soft_solves', '-')} / {sim.get('failures', '-')} |")
     return 0

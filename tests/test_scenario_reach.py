@@ -28,7 +28,7 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 
 @pytest.mark.parametrize("case,suffix", [("paper-case1", "-reach"), ("paper-case2", "-reach"),
-                                         ("paper-case1", "-sound")])
+                                         ("paper-case1", "-sound"), ("paper-case2", "-offset")])
 def test_every_change_from_the_paper_is_an_assumption(case: str, suffix: str) -> None:
     paper, reach = load_scenario(case), load_scenario(f"{case}{suffix}")
     a, b = _flat(paper.to_data()), _flat(reach.to_data())
@@ -44,7 +44,8 @@ def test_case2_reach_keeps_the_paper_x0() -> None:
     assert load_scenario("paper-case2-reach").x0 == load_scenario("paper-case2").x0
 
 
-@pytest.mark.parametrize("case", ["paper-case1-reach", "paper-case2-reach", "paper-case1-sound"])
+@pytest.mark.parametrize("case", ["paper-case1-reach", "paper-case2-reach", "paper-case1-sound",
+                                  "paper-case2-offset"])
 def test_shipped_reach_certificate(case: str) -> None:
     path = ROOT / "certificates" / f"{case}.json"
     if not path.exists():

@@ -28,7 +28,7 @@ EVIDENCE_BUDGET, EVIDENCE_DURATION, EVIDENCE_ETA_HI = 5, 4.0, 1.0
 #: get the falsifier at their own eta (a counterexample there is their eta_falsified).
 EVIDENCE_SEARCH_STARTS = 0
 #: Further built-in scenarios of each case, certified as they are (``<case><suffix>``).
-AUDIT_EXTRA_SUFFIXES = ("-reach", "-sound")
+AUDIT_EXTRA_SUFFIXES = ("-reach", "-sound", "-offset")
 
 
 def certifiable_variant(cert: Certificate, base: Scenario) -> Scenario:
