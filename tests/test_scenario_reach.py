@@ -77,3 +77,86 @@ def test_sound_design_rests_on_the_sound_level() -> None:
     assert by["A2.region"]["verdict"] == "holds" and by["A2.region"]["evidence"] == "sound"
     assert q["r"] <= q["region"]["r_by_level"]["sound"] * (1 + 1e-12)
     assert q["x0_error_P"] > q["r"]
+
+
+# --- paper-case2-offset (docs/bound-forms.md §7.4) -----------------------------------------
+#: The searched fraction of the paper's initial offset (scripts/reach_search.py, T = 0.02 s).
+OFFSET_F = 0.336
+
+
+@pytest.fixture(scope="module")
+def offset_certified():  # noqa: ANN201
+    """A fresh certificate of paper-case2-offset (seed 0; ~15 s) and its problem."""
+    from stmpc_verify.certify import certify
+    from stmpc_verify.problem import build
+
+    sc = load_scenario("paper-case2-offset")
+    return sc, build(sc), certify(sc, seed=0)
+
+
+def test_case2_offset_x0_is_the_searched_fraction() -> None:
+    """x0 = x_d(0) + 0.336 (x0_paper - x_d(0)), off the reference and inside the box; the
+    box's own limit on the fraction (heading half-width) lies below 0.375."""
+    import numpy as np
+
+    from stmpc_verify.offline.reach import fraction_x0, reach_variant, x0_in_box
+    from stmpc_verify.problem import build
+
+    sc = load_scenario("paper-case2-offset")
+    pb = build(sc)
+    paper = np.asarray(load_scenario("paper-case2").x0)
+    assert np.allclose(sc.x0, fraction_x0(pb, paper, OFFSET_F), rtol=0, atol=1e-15)
+    assert not np.allclose(sc.x0, fraction_x0(pb, paper, 0.0))
+    box = list(sc.lipschitz.box_halfwidth)
+    assert x0_in_box(pb, box)
+    far = build(reach_variant(sc, T=sc.horizon.T, x0=fraction_x0(pb, paper, 0.375)))
+    assert not x0_in_box(far, box)
+
+
+def test_case2_offset_is_certified_and_uses_the_mpc(offset_certified) -> None:  # noqa: ANN001
+    """The shipped design is certified at its eta (half eta_max, below the H3 ceiling),
+    its alpha and box are the rules applied to its own design, x0 starts outside X_r and
+    the STMPC closed loop solves >= 1 hard OCP before X_r with no soft or failed solve."""
+    import math
+
+    from stmpc_verify.conditions.lipschitz import reachable_radius
+    from stmpc_verify.design import Design
+    from stmpc_verify.offline.reach import alpha_rule, ellipsoid_box
+    from stmpc_verify.simulate import simulate
+
+    sc, pb, cert = offset_certified
+    q = cert.quantities
+    assert cert.verdict == "certified", cert.verdict_reasons
+    assert math.isclose(q["eta"], q["eta_max"] / 2, rel_tol=1e-3)
+    assert q["eta_max"] <= q["eta_max_per_check"]["H3.consistent"]
+    d = Design.from_data(q["design"])
+    assert d.bound == "lognorm" and d.mu_evidence == "sound"
+    assert alpha_rule(q["c_star"], sc.trigger.sampling_period, decimals=7) == sc.terminal.alpha
+    assert ellipsoid_box(pb, d, reachable_radius(d.r, d.d, pb.N)) == list(
+        sc.lipschitz.box_halfwidth)
+    assert q["x0_error_P"] > q["r"]
+    s = simulate(pb, d, "stmpc").summary
+    assert s["solves_before_Xr"] >= 1 and s["soft_solves"] == 0 and s["failures"] == 0
+
+
+def test_case2_offset_broken_variants(offset_certified) -> None:  # noqa: ANN001
+    """Broken variants of the two claims: one grid step beyond the searched fraction H5
+    fails on the certified design, and from x_d(0) the closed loop solves no OCP before
+    X_r (paper-case2-tuned's behaviour), so the 'uses the MPC' assertion fails there."""
+    import numpy as np
+
+    from stmpc_verify.design import Design
+    from stmpc_verify.offline.reach import fraction_variant_ok, fraction_x0
+    from stmpc_verify.simulate import simulate
+
+    sc, pb, cert = offset_certified
+    d = Design.from_data(cert.quantities["design"])
+    paper = np.asarray(load_scenario("paper-case2").x0)
+    ok = fraction_variant_ok(sc, d, T=sc.horizon.T, paper_x0=paper,
+                             box=list(sc.lipschitz.box_halfwidth), alpha=sc.terminal.alpha,
+                             seed=0)
+    at, _ = ok(OFFSET_F)
+    beyond, info = ok(OFFSET_F + 0.001)
+    assert at and not beyond and info["x0_in_box"] and info["h5"] is False
+    s = simulate(pb, d, "stmpc", x0=np.asarray(fraction_x0(pb, paper, 0.0))).summary
+    assert s["solves_before_Xr"] == 0
