@@ -62,18 +62,20 @@ def main() -> None:
         row = {"sampled": lower, "focus": focus}
         print(f"{name}  (focus {focus})")
         print("  sampled  " + "  ".join(f"{q} {lower[q]:8.3f}" for q in QUANTITIES))
-        for ev in args.evaluators.split(","):
+        for label in args.evaluators.split(","):
+            # "centred-nokink": the centred evaluator without the branches of §7
+            ev, kinks = label.removesuffix("-nokink"), not label.endswith("-nokink")
             default = MAX_BOXES_SET_CENTRED if ev == "centred" else MAX_BOXES_SET
             budget = args.budget or lp.sound_boxes or default
             t = time.perf_counter()
             res = sound_bounds(prob, mf, oset, wt, along=False, lower=lower,
                                subdivisions=lp.subdivisions, max_boxes=budget, focus=focus,
-                               evaluator=ev)
+                               evaluator=ev, kinks=kinks)
             sec = time.perf_counter() - t
-            row[ev] = {"values": res.values, "seconds": sec, "boxes": res.boxes_evaluated,
+            row[label] = {"values": res.values, "seconds": sec, "boxes": res.boxes_evaluated,
                        "budget": budget,
                        "lower": res.lower, "converged": res.converged}
-            print(f"  {ev:<8} " + "  ".join(
+            print(f"  {label:<14} " + "  ".join(
                 f"{q} {res.values[q]:8.3f} ({res.values[q] / lower[q]:.3f})" for q in QUANTITIES)
                 + f"   {sec:6.2f} s, {res.boxes_evaluated}/{budget} boxes, best lower "
                 + ", ".join(f"{q} {res.lower[q]:.3f}" for q in QUANTITIES))

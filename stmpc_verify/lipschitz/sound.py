@@ -41,6 +41,7 @@ import numpy as np
 from ..interval import IntervalDomainError, interval_eval
 from ..problem import Problem
 from .centred import VERTEX_DIMS, CentredMatrix, VectorReference, centred_bounds
+from .kinks import KinkBranches
 from .norms import QUANTITIES, Weighting, interval_bounds, point_values
 from .sets import MatrixFunction, OperatingSet, ReferenceEnclosure
 
@@ -92,7 +93,7 @@ class _Space:
 
     def __init__(self, problem: Problem, mf: MatrixFunction, oset: OperatingSet,
                  wt: Weighting, along: bool, evaluator: str = "mpmath",
-                 vertex_dims: int = VERTEX_DIMS) -> None:
+                 vertex_dims: int = VERTEX_DIMS, kinks: bool = True) -> None:
         self.p, self.mf, self.oset, self.wt, self.along = problem, mf, oset, wt, along
         self.evaluator, self.vertex_dims = evaluator, vertex_dims
         self.quantities: tuple[str, ...] = QUANTITIES
@@ -113,6 +114,14 @@ class _Space:
             if cm is None:
                 cm = problem._cache[key] = CentredMatrix.from_matrix_function(mf)
             self.cm = cm
+            self.kb = None
+            self.kink_targets: dict[str, float] = {}
+            if kinks:  # the smooth branches of |.| (docs/sound-bounds.md §7), built once
+                key = ("kink-branches", mf.kind, mf.frame)
+                kb = problem._cache.get(key)
+                if kb is None:
+                    kb = problem._cache[key] = KinkBranches.from_matrix_function(mf)
+                self.kb = kb if kb.enabled else None
             self.vref = VectorReference(problem, need_u)
         zspan = oset.z_upper - oset.z_lower
         self.zspan = np.where(zspan > 0, zspan, 1.0)
@@ -185,6 +194,22 @@ class _Space:
         enc = self.cm.enclose([zl, ul, xl, udl], [zh, uh, xh, udh])
         self.failed += int(np.sum(enc["failed"]))
         b, vscore = centred_bounds(enc, self.wt, self.quantities, self.vertex_dims)
+        if self.kb is not None:
+            # boxes across a kink: max over the smooth branches, each with its second-order
+            # remainder; both bounds are sound, the smaller is kept (docs/sound-bounds.md §7)
+            usable = np.all(enc["cont"], axis=(1, 2)) & ~enc["failed"]
+            # boxes already below every refined quantity's target need no tighter bound
+            need = np.zeros(LO.shape[0], bool)
+            for q, thr in self.kink_targets.items():
+                need |= b[q] > thr
+            usable &= need if self.kink_targets else True
+            kbnd, kscore, _ = self.kb.bounds([zl, ul, xl, udl], [zh, uh, xh, udh], usable,
+                                             self.wt, self.quantities, self.vertex_dims)
+            better = np.zeros(LO.shape[0], bool)
+            for q in self.quantities:
+                better |= kbnd[q] < b[q]
+                b[q] = np.minimum(b[q], kbnd[q])
+            vscore = np.where(better[:, None], kscore, vscore)
         # split score per parameter axis: t collects the reference variables' scores
         score = np.zeros((LO.shape[0], LO.shape[1]))
         for k, (a, i) in enumerate(self.cm.vars):
@@ -208,7 +233,16 @@ class _Space:
         else:
             z = mid[:, 1:1 + nx].T.copy()
             u = mid[:, 1 + nx:].T.copy()
-        return point_values(self.mf.evaluate(z, u, xd, ud), self.wt)
+        vals = point_values(self.mf.evaluate(z, u, xd, ud), self.wt)
+        if self.evaluator == "centred" and self.kb is not None and not self.along:
+            # the midpoints moved onto the kinks (points of the boxes; docs/sound-bounds.md §7.4)
+            lo = [LO[:, 1:1 + nx], LO[:, 1 + nx:]]
+            hi = [HI[:, 1:1 + nx], HI[:, 1 + nx:]]
+            zk, uk, _, _ = self.kb.kink_points([z.T, u.T, xd.T, ud.T], lo + [xd.T, ud.T],
+                                               hi + [xd.T, ud.T])
+            kv = point_values(self.mf.evaluate(zk.T.copy(), uk.T.copy(), xd, ud), self.wt)
+            vals = {q: np.maximum(vals[q], kv[q]) for q in vals}
+        return vals
 
 
 def _time_score(space: _Space, t0: float, t1: float) -> float:
@@ -358,7 +392,7 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
                  along: bool, lower: dict[str, float], subdivisions: int, max_boxes: int,
                  rtol: float = 0.02, probe: bool = True,
                  focus: tuple[str, ...] | None = None, evaluator: str = "centred",
-                 vertex_dims: int = VERTEX_DIMS) -> SoundResult:
+                 vertex_dims: int = VERTEX_DIMS, kinks: bool = True) -> SoundResult:
     """Interval branch and bound of ``sup`` of each quantity over the set (or along x_d).
 
     Parameters
@@ -381,6 +415,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         reference evaluator (natural enclosures only).
     vertex_dims : int
         Variables whose vertices the centred form enumerates (docs/sound-bounds.md §3).
+    kinks : bool
+        Centred evaluator: also bound the boxes across a kink of ``|.|`` by the smooth
+        branches (docs/sound-bounds.md §7; the smaller bound is kept).
 
     Returns
     -------
@@ -390,7 +427,7 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     t0 = time.perf_counter()
     if evaluator not in EVALUATORS:
         raise ValueError(f"unknown evaluator {evaluator!r} (known: {', '.join(EVALUATORS)})")
-    space = _Space(problem, mf, oset, wt, along, evaluator, vertex_dims)
+    space = _Space(problem, mf, oset, wt, along, evaluator, vertex_dims, kinks)
     # the refined quantities, and L_P and mu always, get the centred form on every leaf; l2
     # (only reported) keeps the natural bound unless it is refined (docs/sound-bounds.md §5)
     space.quantities = tuple(q for q in QUANTITIES
@@ -406,6 +443,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     scale = {q: max(abs(best_lo[q]), 0.1 * abs(best_lo["l2"]), 1e-12) for q in QUANTITIES}
     converged = {q: False for q in QUANTITIES}
     while True:
+        if evaluator == "centred":  # kink branches only where a refined bound is above target
+            space.kink_targets = {q: best_lo[q] + rtol * scale[q] for q in QUANTITIES
+                                  if focus is None or q in focus}
         to_split: set[int] = set()
         # the first focus quantity has the budget to itself for its first PRIORITY_SHARE
         lead = focus[0] if focus else None

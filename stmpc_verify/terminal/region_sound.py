@@ -72,7 +72,9 @@ def _rebuild(f: ca.Function, mode: str) -> tuple[list, ca.SX, list, list, list]:
     ``fabs(a_k)`` becomes ``sigma_k a_k`` with a fresh symbol ``sigma_k`` (§4). Returns the input
     symbols, the output expression, the new symbols, the arguments ``a_k`` (``alpha_k`` in
     ``cut`` mode) and the argument expressions (in ``cut`` mode in the inputs and the symbols
-    of earlier ``fabs``).
+    of earlier ``fabs``).  ``mode = "branch"``: as ``"sign"``, but ``sign(a_k)`` is accepted
+    and becomes ``sigma_k``, and every ``fabs`` / ``sign`` of one argument shares one
+    ``sigma_k`` (the smooth branches of docs/sound-bounds.md §7).
     """
     ins = [ca.SX.sym(f"i{i}", f.sparsity_in(i)) for i in range(f.n_in())]
     reg: dict[int, ca.SX] = {}
@@ -88,6 +90,15 @@ def _rebuild(f: ca.Function, mode: str) -> tuple[list, ca.SX, list, list, list]:
             out.nz[o[1]] = reg[a[0]]
         elif op == ca.OP_CONST:
             reg[o[0]] = ca.SX(float(f.instruction_constant(k)))
+        elif mode == "branch" and op in (ca.OP_FABS, ca.OP_SIGN):
+            x = reg[a[0]]
+            j = next((i for i, y in enumerate(args) if ca.is_equal(x, y, 64)), None)
+            if j is None:
+                j = len(syms)
+                syms.append(ca.SX.sym(f"sigma{j}"))
+                args.append(x)
+                srcs.append(x)
+            reg[o[0]] = syms[j] * x if op == ca.OP_FABS else syms[j]
         elif op in _REFUSED:
             raise NotC1Error(f"operation {_REFUSED[op]} in V_dot + E")
         elif op == ca.OP_FABS and mode == "cut":
