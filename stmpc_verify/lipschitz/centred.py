@@ -33,7 +33,7 @@ from .norms import ROUNDING_MARGIN, Weighting, interval_bounds, spectral_norm
 from .sets import MatrixFunction, ReferenceEnclosure
 
 #: Variables whose vertices are enumerated exactly (``2^V`` matrices per box).
-VERTEX_DIMS = 3
+VERTEX_DIMS = 5
 
 
 def _up(x: np.ndarray) -> np.ndarray:

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.optimize import minimize
 
 from ..interval import IntervalDomainError, interval_eval
 from ..problem import Problem
@@ -61,6 +62,10 @@ CENTRED_PROBE = 0.6
 PRIORITY_SHARE = 0.5
 #: Initial time slices of the centred evaluator (at least ``subdivisions``).
 INITIAL_SLICES_CENTRED = 16
+#: Local searches for attained values (centred evaluator, over the set): starts (the live
+#: boxes with the largest bounds) and function evaluations per start (docs/sound-bounds.md §7.4).
+LOCAL_STARTS = 6
+LOCAL_EVALS = 300
 
 @dataclass
 class SoundResult:
@@ -220,6 +225,15 @@ class _Space:
         score = np.where(np.isnan(score), np.inf, score)
         return b, score
 
+    def point_values(self, pts: np.ndarray) -> dict[str, np.ndarray]:
+        """Values of the quantities at parameter points ``(n, 1 + nx + nu)`` of the set."""
+        nx, nu = self.nx, self.nu
+        t = pts[:, 0]
+        xd = self.p.reference.state(t).reshape(nx, t.size)
+        ud = self.p.reference.input(t).reshape(nu, t.size)
+        return point_values(self.mf.evaluate(pts[:, 1:1 + nx].T.copy(),
+                                             pts[:, 1 + nx:].T.copy(), xd, ud), self.wt)
+
     def midpoint_values(self, LO: np.ndarray, HI: np.ndarray) -> dict[str, np.ndarray]:
         """Point values of the quantities at the box midpoints (lower estimates)."""
         nx, nu = self.nx, self.nu
@@ -243,6 +257,32 @@ class _Space:
             kv = point_values(self.mf.evaluate(zk.T.copy(), uk.T.copy(), xd, ud), self.wt)
             vals = {q: np.maximum(vals[q], kv[q]) for q in vals}
         return vals
+
+
+def _local_max(space: _Space, q: str, LO: np.ndarray, HI: np.ndarray, B: np.ndarray,
+               alive: np.ndarray) -> float:
+    """Best value of ``q`` found by a bounded Nelder-Mead search over the set, started at the
+    midpoints of the :data:`LOCAL_STARTS` live boxes with the largest bounds (deterministic;
+    every point is a point of the set, so the value is a valid lower value; §7.4)."""
+    if space.along or not space.axes:
+        return -np.inf
+    axes = list(space.axes)
+    order = np.argsort(-np.where(alive, B, -np.inf))[:LOCAL_STARTS]
+    base = 0.5 * (LO[order] + HI[order])
+    bounds = list(zip(space.lo0[axes], space.hi0[axes], strict=True))
+    best = -np.inf
+
+    def neg(x: np.ndarray, p0: np.ndarray) -> float:
+        p = p0.copy()
+        p[axes] = np.clip(x, space.lo0[axes], space.hi0[axes])
+        v = float(space.point_values(p[None])[q][0])
+        return -v if np.isfinite(v) else np.inf
+
+    for p0 in base:
+        r = minimize(neg, p0[axes], args=(p0,), method="Nelder-Mead", bounds=bounds,
+                     options={"maxfev": LOCAL_EVALS, "xatol": 1e-7, "fatol": 1e-10})
+        best = max(best, -float(r.fun))
+    return best
 
 
 def _time_score(space: _Space, t0: float, t1: float) -> float:
@@ -439,6 +479,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     best_lo = {q: max(float(lower.get(q, -np.inf)), float(np.max(mids[q]))) for q in QUANTITIES}
     alive = np.ones(LO.shape[0], bool)
     evaluated = LO.shape[0]
+    if evaluator == "centred":  # attained values near the largest bounds (§7.4)
+        for q in focus or QUANTITIES:
+            best_lo[q] = max(best_lo[q], _local_max(space, q, LO, HI, B[q], alive))
     span = np.where(space.hi0 > space.lo0, space.hi0 - space.lo0, 1.0)
     scale = {q: max(abs(best_lo[q]), 0.1 * abs(best_lo["l2"]), 1e-12) for q in QUANTITIES}
     converged = {q: False for q in QUANTITIES}
@@ -449,6 +492,11 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         to_split: set[int] = set()
         # the first focus quantity has the budget to itself for its first PRIORITY_SHARE
         lead = focus[0] if focus else None
+        if lead is not None:  # the lead's convergence now (else a round with the lead just
+            # converged would split nothing and end the refinement)
+            top = float(np.where(alive, B[lead], -np.inf).max())
+            converged[lead] = bool(np.isfinite(top)
+                                   and top - best_lo[lead] <= rtol * scale[lead])
         solo = (lead is not None and len(focus) > 1 and not converged[lead]
                 and evaluated < PRIORITY_SHARE * max_boxes)
         for q in QUANTITIES:
@@ -502,6 +550,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         alive[idx] = False
         alive = np.concatenate([alive, np.ones(nlo.shape[0], bool)])
         LO, HI = np.vstack([LO, nlo]), np.vstack([HI, nhi])
+    if evaluator == "centred":  # once more near the final largest bounds (reported)
+        for q in focus or QUANTITIES:
+            best_lo[q] = max(best_lo[q], _local_max(space, q, LO, HI, B[q], alive))
     values, worst = {}, {}
     for q in QUANTITIES:
         b = np.where(alive, B[q], -np.inf)

@@ -167,3 +167,43 @@ def test_falcon_branch_bounds_dominate_samples():
         smp = point_values(A, wt)
         for q in Q:
             assert b[q][k] >= smp[q].max(), (k, q, b[q][k], smp[q].max())
+
+
+@pytest.fixture(scope="module")
+def falcon_set():
+    p = load_problem("paper-case1-tuned")
+    oset = operating_set(p)
+    mf = matrix_function(p, oset.kind, "reference")
+    wt = weighting(np.diag([5e3, 7e3, 150.0, 120.0, 390.0, 2.2]), p.model.nx)
+    return p, oset, mf, wt
+
+
+def test_kink_branches_tighten_the_falcon_bound_and_lower_values_are_attained(falcon_set):
+    """Same budget, with and without the branches of §7: the bound with them is not larger
+    (the smaller valid bound is kept per box) and both are above every attained value; the
+    attained lower values (midpoints, kink points, local search) are values of A at points of
+    the set, so they lie below the sound bound."""
+    from stmpc_verify.lipschitz.sound import sound_bounds
+
+    p, oset, mf, wt = falcon_set
+    kw = dict(along=False, lower={}, subdivisions=2, max_boxes=800, focus=("mu",))
+    on = sound_bounds(p, mf, oset, wt, kinks=True, **kw)
+    off = sound_bounds(p, mf, oset, wt, kinks=False, **kw)
+    assert on.values["mu"] <= off.values["mu"] + 1e-9
+    assert on.values["mu"] < off.values["mu"] - 1e-3      # the branches do something here
+    for res in (on, off):
+        for q in Q:
+            assert res.lower[q] <= res.values[q], (q, res.lower[q], res.values[q])
+
+
+def test_refinement_continues_when_the_lead_quantity_converges_at_once(falcon_set):
+    """Focus (L_P, mu) with L_P's lower value already above its bound: L_P is converged at
+    the first round and mu must still get the budget (a round that split nothing used to end
+    the refinement with mu unrefined)."""
+    from stmpc_verify.lipschitz.sound import sound_bounds
+
+    p, oset, mf, wt = falcon_set
+    res = sound_bounds(p, mf, oset, wt, along=False, lower={"LP": 1e9}, subdivisions=2,
+                       max_boxes=600, focus=("LP", "mu"))
+    assert res.converged["LP"]
+    assert res.boxes_evaluated > 0.8 * 600 or res.converged["mu"]
