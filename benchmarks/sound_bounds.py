@@ -4,12 +4,14 @@ Usage::
 
     python benchmarks/sound_bounds.py [SCENARIO ...] [--evaluators mpmath,centred] [--json OUT]
 
+(``centred-nokink``: the centred evaluator without the kink branches of docs/sound-bounds.md §7.)
+
 For each scenario (default: the five shipped designs of docs/sound-bounds.md §6) and scope
 ``set``, prints the sampled lower value, each evaluator's sound bound of ``l2``, ``LP``,
-``mu`` with the ratio sound / sampled, and the wall time, each evaluator at the budget
-``certify`` gives it (the scenario's ``lipschitz.sound_boxes``, else 3000 boxes for mpmath and
-5000 for centred; ``--budget`` overrides) (one run each, same process; read
-timings as ratios).  ``P`` and the frame are read from the shipped certificate
+``mu`` with the ratios sound / sampled and sound / best attained value, and the wall time,
+each evaluator at the budget ``certify`` gives it (the scenario's ``lipschitz.sound_boxes``,
+else 3000 boxes for mpmath and 5000 for centred; ``--budget`` overrides) (one run each, same
+process; read timings as ratios).  ``P`` and the frame are read from the shipped certificate
 ``certificates/SCENARIO.json`` (the terminal stage is not rerun).
 """
 
@@ -75,8 +77,11 @@ def main() -> None:
             row[label] = {"values": res.values, "seconds": sec, "boxes": res.boxes_evaluated,
                        "budget": budget,
                        "lower": res.lower, "converged": res.converged}
+            # ratios: sound / sampled, and sound / best attained (the larger of the sampled
+            # maximum and the branch and bound's point values; docs/sound-bounds.md §7.4)
             print(f"  {label:<14} " + "  ".join(
-                f"{q} {res.values[q]:8.3f} ({res.values[q] / lower[q]:.3f})" for q in QUANTITIES)
+                f"{q} {res.values[q]:8.3f} ({res.values[q] / lower[q]:.3f}, "
+                f"{res.values[q] / res.lower[q]:.3f})" for q in QUANTITIES)
                 + f"   {sec:6.2f} s, {res.boxes_evaluated}/{budget} boxes, best lower "
                 + ", ".join(f"{q} {res.lower[q]:.3f}" for q in QUANTITIES))
         out[name] = row
