@@ -24,7 +24,6 @@ import itertools
 import casadi as ca
 import numpy as np
 
-from ..terminal.region_sound import _rebuild
 from .centred import CentredMatrix, centred_bounds
 from .norms import Weighting
 from .sets import MatrixFunction
@@ -62,6 +61,9 @@ class KinkBranches:
     def __init__(self, fun: ca.Function, variables: list[tuple[int, int]]) -> None:
         self.vars = list(variables)
         self.enabled, self.reason = False, ""
+        # the sound region's tracer (imported here: the terminal package is heavy to import)
+        from ..terminal.region_sound import _rebuild
+
         ins, out, sig, args, _ = _rebuild(fun, "branch")
         self.K = len(sig)
         if not sig:
@@ -91,6 +93,13 @@ class KinkBranches:
         if not np.all(np.any(self.alpha != 0, axis=1)):
             self.reason = "a kink argument does not depend on the box variables"
             return
+        # arguments c1 v_i + c2 v_j or c1 v_i + b with c a power of two >= 1: the products
+        # are exact (no underflow), the rounded sum of two floats has the sign of the exact
+        # sum, so no margin is needed to decide crossing (docs/sound-bounds.md §7.2)
+        pow2 = ((np.abs(np.frexp(self.alpha)[0]) == 0.5) & (np.abs(self.alpha) >= 1)) \
+            | (self.alpha == 0)
+        self.exact = (np.all(pow2, axis=1)
+                      & (np.count_nonzero(self.alpha, axis=1) + (self.beta != 0) <= 2))
         sigma = ca.SX.sym("sigma", self.K)
         body = ca.substitute(out, ca.vertcat(*sig), sigma)
         self.nin = len(ins)
@@ -111,9 +120,21 @@ class KinkBranches:
 
     def arg_ranges(self, lo: list[np.ndarray], hi: list[np.ndarray]
                    ) -> tuple[np.ndarray, np.ndarray]:
-        """Enclosures ``(n, K)`` of the kink arguments on the boxes (outward margin)."""
+        """Enclosures ``(n, K)`` of the kink arguments on the boxes: outward margin, except
+        for the arguments :attr:`exact` (docs/sound-bounds.md §7.2), whose end points are
+        computed by one correctly rounded addition and so have the exact sign."""
         vl, vh = self._var_box(lo, hi)
         al, ah = _affine_range(self.alpha, self.beta, vl, vh)
+        for k in np.nonzero(self.exact)[0]:
+            b0 = np.full(vl.shape[0], self.beta[k])
+            terms_l, terms_h = [b0], [b0]
+            for j in np.nonzero(self.alpha[k])[0]:
+                c = self.alpha[k, j]
+                a_, b_ = c * vl[:, j], c * vh[:, j]       # exact: c = +-2^k, k >= 0
+                terms_l.append(np.minimum(a_, b_))
+                terms_h.append(np.maximum(a_, b_))
+            al[:, k] = sum(terms_l[1:], terms_l[0])
+            ah[:, k] = sum(terms_h[1:], terms_h[0])
         return al, ah
 
     def kink_points(self, pts: list[np.ndarray], lo: list[np.ndarray], hi: list[np.ndarray]
@@ -162,8 +183,8 @@ class KinkBranches:
     def bounds(self, lo: list[np.ndarray], hi: list[np.ndarray], usable: np.ndarray,
                wt: Weighting, quantities: tuple[str, ...], vertex_dims: int
                ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
-        """Branch bounds (§7.3) on the boxes ``usable`` (``A`` continuous there) that cross a
-        kink; ``inf`` elsewhere.
+        """Branch bounds (§7.3) on the boxes ``usable`` (``A`` continuous there) that cross or
+        touch a kink; ``inf`` elsewhere.
 
         Returns
         -------
@@ -181,7 +202,10 @@ class KinkBranches:
             return out, score, np.zeros((n, 0), bool)
         al, ah = self.arg_ranges(lo, hi)
         crossing = (al < 0) & (ah > 0)
-        rows = np.nonzero(usable & np.any(crossing, axis=1))[0]
+        # boxes that touch a kink too: there the derivative's sign reaches its jump, so the
+        # form of §3 has only the first-order model, while the one branch is smooth
+        touching = (al <= 0) & (ah >= 0)
+        rows = np.nonzero(usable & np.any(touching, axis=1))[0]
         if not rows.size:
             return out, score, crossing
         fixed = np.where(al >= 0, 1.0, -1.0)[rows]                         # sign where fixed

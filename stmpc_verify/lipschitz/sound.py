@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize
 
 from ..interval import IntervalDomainError, interval_eval
 from ..problem import Problem
@@ -63,9 +62,9 @@ PRIORITY_SHARE = 0.5
 #: Initial time slices of the centred evaluator (at least ``subdivisions``).
 INITIAL_SLICES_CENTRED = 16
 #: Local searches for attained values (centred evaluator, over the set): starts (the live
-#: boxes with the largest bounds) and function evaluations per start (docs/sound-bounds.md §7.4).
-LOCAL_STARTS = 6
-LOCAL_EVALS = 300
+#: boxes with the largest bounds) and rounds of the compass search (docs/sound-bounds.md §7.4).
+LOCAL_STARTS = 8
+LOCAL_ITERS = 40
 
 @dataclass
 class SoundResult:
@@ -261,28 +260,35 @@ class _Space:
 
 def _local_max(space: _Space, q: str, LO: np.ndarray, HI: np.ndarray, B: np.ndarray,
                alive: np.ndarray) -> float:
-    """Best value of ``q`` found by a bounded Nelder-Mead search over the set, started at the
-    midpoints of the :data:`LOCAL_STARTS` live boxes with the largest bounds (deterministic;
-    every point is a point of the set, so the value is a valid lower value; §7.4)."""
+    """Best value of ``q`` found by a compass search over the set, started at the midpoints
+    of the :data:`LOCAL_STARTS` live boxes with the largest bounds: each of
+    :data:`LOCAL_ITERS` rounds tries ``+-step`` on every axis of every start in one batch,
+    moves each start to its best improving trial, and halves the steps of the starts that did
+    not improve (deterministic; every trial is a point of the set, so the value is a valid
+    lower value; docs/sound-bounds.md §7.4)."""
     if space.along or not space.axes:
         return -np.inf
-    axes = list(space.axes)
+    axes = np.array(space.axes)
     order = np.argsort(-np.where(alive, B, -np.inf))[:LOCAL_STARTS]
-    base = 0.5 * (LO[order] + HI[order])
-    bounds = list(zip(space.lo0[axes], space.hi0[axes], strict=True))
-    best = -np.inf
-
-    def neg(x: np.ndarray, p0: np.ndarray) -> float:
-        p = p0.copy()
-        p[axes] = np.clip(x, space.lo0[axes], space.hi0[axes])
-        v = float(space.point_values(p[None])[q][0])
-        return -v if np.isfinite(v) else np.inf
-
-    for p0 in base:
-        r = minimize(neg, p0[axes], args=(p0,), method="Nelder-Mead", bounds=bounds,
-                     options={"maxfev": LOCAL_EVALS, "xatol": 1e-7, "fatol": 1e-10})
-        best = max(best, -float(r.fun))
-    return best
+    x = 0.5 * (LO[order] + HI[order])
+    lo0, hi0 = space.lo0, space.hi0
+    f = space.point_values(x)[q]
+    f = np.where(np.isfinite(f), f, -np.inf)
+    ns, na = x.shape[0], axes.size
+    step = np.tile(0.125 * (hi0[axes] - lo0[axes]), (ns, 1))        # (ns, na)
+    for _ in range(LOCAL_ITERS):
+        trial = np.repeat(x[:, None, :], 2 * na, axis=1)             # (ns, 2 na, dim)
+        for k, a in enumerate(axes):
+            trial[:, 2 * k, a] = np.minimum(x[:, a] + step[:, k], hi0[a])
+            trial[:, 2 * k + 1, a] = np.maximum(x[:, a] - step[:, k], lo0[a])
+        ft = space.point_values(trial.reshape(-1, x.shape[1]))[q].reshape(ns, 2 * na)
+        ft = np.where(np.isfinite(ft), ft, -np.inf)
+        j = np.argmax(ft, axis=1)
+        up = ft[np.arange(ns), j] > f
+        x = np.where(up[:, None], trial[np.arange(ns), j], x)
+        f = np.where(up, ft[np.arange(ns), j], f)
+        step = np.where(up[:, None], step, 0.5 * step)
+    return float(np.max(f))
 
 
 def _time_score(space: _Space, t0: float, t1: float) -> float:

@@ -71,6 +71,17 @@ def test_coupled_damping_oracle_on_the_kink(xlo, xhi):
     assert smp["l2"] == pytest.approx(l2_true, abs=1e-12)
 
 
+def test_box_touching_the_kink_gets_the_one_smooth_branch():
+    """x in [0, 0.3]: a = x has the exact sign (one exact term), the box touches the kink
+    without crossing it; the one branch sigma = +1 meets sup mu = -y_min^2 as above, the
+    kink-free form (whose sign(x) reaches its jump at x = 0) does not."""
+    lo, hi = np.array([0.0, 0.1]), np.array([0.3, 0.2])
+    b, crossing, kb, wt = _kink_bounds(_fun(COUPLED), lo, hi)
+    assert kb.exact.all() and not crossing.any()
+    assert -0.01 <= b["mu"] <= -0.01 + 0.5 * 0.1**2 + 1e-8
+    assert _centred(_fun(COUPLED), lo, hi, wt)["mu"] >= -0.01 + 0.1
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_branch_bounds_dominate_samples_with_a_general_P(seed):
     rng = np.random.default_rng(seed)
