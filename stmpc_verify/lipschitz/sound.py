@@ -22,8 +22,10 @@ split first; an ``inf`` that survives the budget makes the bound ``inf`` (report
 replaced by a finite guess).
 
 Two evaluators (``evaluator``): ``"centred"`` (default; vectorised numpy enclosures and the
-centred forms of docs/sound-bounds.md §2-§3, split rule of §5) and ``"mpmath"`` (the reference:
-natural enclosures by :mod:`mpmath.iv`, steps 1-3 above).
+centred forms of docs/sound-bounds.md §2-§3, split rule of §5, the smooth branches of ``|.|``
+on boxes at a kink of §7 (:mod:`.kinks`) and attained values from kink points and a compass
+search, §7.4) and ``"mpmath"`` (the reference: natural enclosures by :mod:`mpmath.iv`, steps
+1-3 above).
 
 Size: over 400 lines because the one branch-and-bound loop serves both evaluators, and their
 leaf bounds and split rules sit next to it.
@@ -63,6 +65,11 @@ PRIORITY_SHARE = 0.5
 INITIAL_SLICES_CENTRED = 16
 #: Local searches for attained values (centred evaluator, over the set): starts (the live
 #: boxes with the largest bounds) and rounds of the compass search (docs/sound-bounds.md §7.4).
+#: Smallest tolerance, as a fraction of ``rtol``, down to which the centred evaluator halves
+#: its tolerance while budget remains after every refined quantity converged (§5).
+ANYTIME_FLOOR = 1 / 64
+#: The same for the first focus quantity during its solo share of the budget.
+LEAD_FLOOR = 1 / 8
 LOCAL_STARTS = 8
 LOCAL_ITERS = 40
 
@@ -491,9 +498,15 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     span = np.where(space.hi0 > space.lo0, space.hi0 - space.lo0, 1.0)
     scale = {q: max(abs(best_lo[q]), 0.1 * abs(best_lo["l2"]), 1e-12) for q in QUANTITIES}
     converged = {q: False for q in QUANTITIES}
+    # the tolerance in use per quantity: rtol, halved (centred evaluator) while budget remains
+    # when the quantity is within it -- the lead during its solo share, every refined one
+    # when none is left to split -- so that a good lower value does not stop the refinement
+    # early (the budget is the user's; docs/sound-bounds.md §5)
+    tol = {q: rtol for q in QUANTITIES}
+    floor = rtol * ANYTIME_FLOOR if evaluator == "centred" else rtol
     while True:
         if evaluator == "centred":  # kink branches only where a refined bound is above target
-            space.kink_targets = {q: best_lo[q] + rtol * scale[q] for q in QUANTITIES
+            space.kink_targets = {q: best_lo[q] + tol[q] * scale[q] for q in QUANTITIES
                                   if focus is None or q in focus}
         to_split: set[int] = set()
         # the first focus quantity has the budget to itself for its first PRIORITY_SHARE
@@ -501,8 +514,13 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         if lead is not None:  # the lead's convergence now (else a round with the lead just
             # converged would split nothing and end the refinement)
             top = float(np.where(alive, B[lead], -np.inf).max())
-            converged[lead] = bool(np.isfinite(top)
-                                   and top - best_lo[lead] <= rtol * scale[lead])
+            while True:
+                converged[lead] = bool(np.isfinite(top)
+                                       and top - best_lo[lead] <= tol[lead] * scale[lead])
+                if not (converged[lead] and tol[lead] > rtol * LEAD_FLOOR and len(focus) > 1
+                        and evaluated < PRIORITY_SHARE * max_boxes):
+                    break
+                tol[lead] *= 0.5
         solo = (lead is not None and len(focus) > 1 and not converged[lead]
                 and evaluated < PRIORITY_SHARE * max_boxes)
         for q in QUANTITIES:
@@ -511,12 +529,12 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
                 continue
             b = np.where(alive, B[q], -np.inf)
             top = float(b.max())
-            converged[q] = bool(np.isfinite(top) and top - best_lo[q] <= rtol * scale[q])
+            converged[q] = bool(np.isfinite(top) and top - best_lo[q] <= tol[q] * scale[q])
             if converged[q]:
                 continue
             order = np.argsort(-b)[:batch]
             for i in order:
-                if b[i] > best_lo[q] + rtol * scale[q]:
+                if b[i] > best_lo[q] + tol[q] * scale[q]:
                     to_split.add(int(i))
         idx = np.array(sorted(to_split), dtype=int)
         if evaluator == "centred":
@@ -527,6 +545,11 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
             cost = 2 * (int(wide.sum()) * len(space.axes) + int((~wide).sum()))
         else:
             cost = 2 * len(to_split) * (len(space.axes) if probe else 1)
+        refined = [q for q in QUANTITIES if (focus is None or q in focus) and tol[q] > floor]
+        if not to_split and refined and evaluated < max_boxes:
+            for q in refined:
+                tol[q] *= 0.5
+            continue
         if not to_split or evaluated + cost > max_boxes:
             break
         evaluated += cost
@@ -562,6 +585,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     values, worst = {}, {}
     for q in QUANTITIES:
         b = np.where(alive, B[q], -np.inf)
+        if focus is None or q in focus:  # against the requested rtol (the loop's tol may be
+            top = float(b.max())          # smaller)
+            converged[q] = bool(np.isfinite(top) and top - best_lo[q] <= rtol * scale[q])
         i = int(np.argmax(b))
         values[q] = float(b[i])
         worst[q] = {"lower": LO[i].tolist(), "upper": HI[i].tolist(),
