@@ -19,6 +19,7 @@ valid because ``A_sigma`` is smooth on the whole box (§7.3).
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 
 import casadi as ca
@@ -33,6 +34,9 @@ MAX_KINKS = 6
 #: Relative outward margin of the constraint propagation and of the argument enclosures
 #: (covers the rounding of the affine forms, about ``m`` ulp; docs/sound-bounds.md §7.2).
 PROPAGATION_MARGIN = 1e-10
+#: Built branch functions kept per process (by content hash; oldest dropped first).
+CACHE_SIZE = 16
+_CACHE: dict[str, KinkBranches] = {}
 
 
 class KinkBranches:
@@ -109,9 +113,21 @@ class KinkBranches:
 
     @classmethod
     def from_matrix_function(cls, mf: MatrixFunction) -> KinkBranches:
-        """For ``A(z, u, x_d, u_d)`` of :mod:`.sets`: the variables ``A`` depends on."""
-        return cls(mf.fun, [(0, i) for i in mf.z_dims] + [(1, i) for i in mf.u_dims]
-                   + [(2, i) for i in mf.xd_dims] + [(3, i) for i in mf.ud_dims])
+        """For ``A(z, u, x_d, u_d)`` of :mod:`.sets`: the variables ``A`` depends on.
+
+        Built once per content (the serialised CasADi function and the variables; a
+        process-wide cache of :data:`CACHE_SIZE` entries), since problems that differ only
+        in their operating set share ``A``."""
+        variables = ([(0, i) for i in mf.z_dims] + [(1, i) for i in mf.u_dims]
+                     + [(2, i) for i in mf.xd_dims] + [(3, i) for i in mf.ud_dims])
+        key = hashlib.sha256((mf.fun.serialize() + repr(variables)).encode()).hexdigest()
+        kb = _CACHE.get(key)
+        if kb is None:
+            kb = cls(mf.fun, variables)
+            while len(_CACHE) >= CACHE_SIZE:
+                _CACHE.pop(next(iter(_CACHE)))
+            _CACHE[key] = kb
+        return kb
 
     def _var_box(self, lo: list[np.ndarray], hi: list[np.ndarray]
                  ) -> tuple[np.ndarray, np.ndarray]:

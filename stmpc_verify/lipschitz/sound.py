@@ -71,6 +71,9 @@ ANYTIME_FLOOR = 1 / 64
 #: The same for the first focus quantity during its solo share of the budget.
 LEAD_FLOOR = 1 / 8
 LOCAL_STARTS = 8
+#: ... only for budgets of at least this many boxes (about 2 % of the time of a 5000-box bound,
+#: a large share of a small quick bound).
+LOCAL_MIN_BOXES = 1000
 LOCAL_ITERS = 40
 
 @dataclass
@@ -137,6 +140,7 @@ class _Space:
         zspan = oset.z_upper - oset.z_lower
         self.zspan = np.where(zspan > 0, zspan, 1.0)
         self.failed = 0
+        self.max_boxes = 0  # set by sound_bounds (the local search depends on the budget)
 
     def axis_name(self, a: int) -> str:
         if a == 0:
@@ -267,13 +271,14 @@ class _Space:
 
 def _local_max(space: _Space, q: str, LO: np.ndarray, HI: np.ndarray, B: np.ndarray,
                alive: np.ndarray) -> float:
-    """Best value of ``q`` found by a compass search over the set, started at the midpoints
+    """Best value of ``q`` found by a compass search over the set (budgets of at least
+    :data:`LOCAL_MIN_BOXES`; else ``-inf``), started at the midpoints
     of the :data:`LOCAL_STARTS` live boxes with the largest bounds: each of
     :data:`LOCAL_ITERS` rounds tries ``+-step`` on every axis of every start in one batch,
     moves each start to its best improving trial, and halves the steps of the starts that did
     not improve (deterministic; every trial is a point of the set, so the value is a valid
     lower value; docs/sound-bounds.md §7.4)."""
-    if space.along or not space.axes:
+    if space.along or not space.axes or space.max_boxes < LOCAL_MIN_BOXES:
         return -np.inf
     axes = np.array(space.axes)
     order = np.argsort(-np.where(alive, B, -np.inf))[:LOCAL_STARTS]
@@ -481,6 +486,7 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     if evaluator not in EVALUATORS:
         raise ValueError(f"unknown evaluator {evaluator!r} (known: {', '.join(EVALUATORS)})")
     space = _Space(problem, mf, oset, wt, along, evaluator, vertex_dims, kinks)
+    space.max_boxes = max_boxes
     # the refined quantities, and L_P and mu always, get the centred form on every leaf; l2
     # (only reported) keeps the natural bound unless it is refined (docs/sound-bounds.md §5)
     space.quantities = tuple(q for q in QUANTITIES

@@ -202,7 +202,10 @@ def test_kink_branches_tighten_the_falcon_bound_and_lower_values_are_attained(fa
     off = sound_bounds(p, mf, oset, wt, kinks=False, **kw)
     assert on.values["mu"] <= off.values["mu"] + 1e-9
     assert on.values["mu"] < off.values["mu"] - 1e-3      # the branches do something here
-    for res in (on, off):
+    # with the compass search of §7.4 (budgets >= LOCAL_MIN_BOXES)
+    searched = sound_bounds(p, mf, oset, wt, **{**kw, "max_boxes": 1000})
+    assert searched.lower["mu"] > on.lower["mu"]
+    for res in (on, off, searched):
         for q in Q:
             assert res.lower[q] <= res.values[q], (q, res.lower[q], res.values[q])
 
