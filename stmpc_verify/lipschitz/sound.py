@@ -71,8 +71,8 @@ ANYTIME_FLOOR = 1 / 64
 #: The same for the first focus quantity during its solo share of the budget.
 LEAD_FLOOR = 1 / 8
 LOCAL_STARTS = 8
-#: ... only for budgets of at least this many boxes (about 2 % of the time of a 5000-box bound,
-#: a large share of a small quick bound).
+#: ... and the tolerance halving only for budgets of at least this many boxes (the search costs
+#: about 2 % of the time of a 5000-box bound, a large share of a small quick one).
 LOCAL_MIN_BOXES = 1000
 LOCAL_ITERS = 40
 
@@ -509,7 +509,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     # when none is left to split -- so that a good lower value does not stop the refinement
     # early (the budget is the user's; docs/sound-bounds.md §5)
     tol = {q: rtol for q in QUANTITIES}
-    floor = rtol * ANYTIME_FLOOR if evaluator == "centred" else rtol
+    anytime = evaluator == "centred" and max_boxes >= LOCAL_MIN_BOXES
+    floor = rtol * ANYTIME_FLOOR if anytime else rtol
+    lead_floor = rtol * LEAD_FLOOR if anytime else rtol
     while True:
         if evaluator == "centred":  # kink branches only where a refined bound is above target
             space.kink_targets = {q: best_lo[q] + tol[q] * scale[q] for q in QUANTITIES
@@ -523,7 +525,7 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
             while True:
                 converged[lead] = bool(np.isfinite(top)
                                        and top - best_lo[lead] <= tol[lead] * scale[lead])
-                if not (converged[lead] and tol[lead] > rtol * LEAD_FLOOR and len(focus) > 1
+                if not (converged[lead] and tol[lead] > lead_floor and len(focus) > 1
                         and evaluated < PRIORITY_SHARE * max_boxes):
                     break
                 tol[lead] *= 0.5
