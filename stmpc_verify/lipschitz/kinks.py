@@ -106,7 +106,6 @@ class KinkBranches:
                       & (np.count_nonzero(self.alpha, axis=1) + (self.beta != 0) <= 2))
         sigma = ca.SX.sym("sigma", self.K)
         body = ca.substitute(out, ca.vertcat(*sig), sigma)
-        self.nin = len(ins)
         self.cm = CentredMatrix(ca.Function("A_branch", [*ins, sigma], [body]), self.vars)
         self.patterns = np.array(list(itertools.product((-1.0, 1.0), repeat=self.K)), float)
         self.enabled = True
