@@ -4,12 +4,14 @@ Usage::
 
     python benchmarks/sound_bounds.py [SCENARIO ...] [--evaluators mpmath,centred] [--json OUT]
 
+(``centred-nokink``: the centred evaluator without the kink branches of docs/sound-bounds.md §7.)
+
 For each scenario (default: the five shipped designs of docs/sound-bounds.md §6) and scope
 ``set``, prints the sampled lower value, each evaluator's sound bound of ``l2``, ``LP``,
-``mu`` with the ratio sound / sampled, and the wall time, each evaluator at the budget
-``certify`` gives it (the scenario's ``lipschitz.sound_boxes``, else 3000 boxes for mpmath and
-5000 for centred; ``--budget`` overrides) (one run each, same process; read
-timings as ratios).  ``P`` and the frame are read from the shipped certificate
+``mu`` with the ratios sound / sampled and sound / best attained value, and the wall time,
+each evaluator at the budget ``certify`` gives it (the scenario's ``lipschitz.sound_boxes``,
+else 3000 boxes for mpmath and 5000 for centred; ``--budget`` overrides) (one run each, same
+process; read timings as ratios).  ``P`` and the frame are read from the shipped certificate
 ``certificates/SCENARIO.json`` (the terminal stage is not rerun).
 """
 
@@ -62,19 +64,24 @@ def main() -> None:
         row = {"sampled": lower, "focus": focus}
         print(f"{name}  (focus {focus})")
         print("  sampled  " + "  ".join(f"{q} {lower[q]:8.3f}" for q in QUANTITIES))
-        for ev in args.evaluators.split(","):
+        for label in args.evaluators.split(","):
+            # "centred-nokink": the centred evaluator without the branches of §7
+            ev, kinks = label.removesuffix("-nokink"), not label.endswith("-nokink")
             default = MAX_BOXES_SET_CENTRED if ev == "centred" else MAX_BOXES_SET
             budget = args.budget or lp.sound_boxes or default
             t = time.perf_counter()
             res = sound_bounds(prob, mf, oset, wt, along=False, lower=lower,
                                subdivisions=lp.subdivisions, max_boxes=budget, focus=focus,
-                               evaluator=ev)
+                               evaluator=ev, kinks=kinks)
             sec = time.perf_counter() - t
-            row[ev] = {"values": res.values, "seconds": sec, "boxes": res.boxes_evaluated,
+            row[label] = {"values": res.values, "seconds": sec, "boxes": res.boxes_evaluated,
                        "budget": budget,
                        "lower": res.lower, "converged": res.converged}
-            print(f"  {ev:<8} " + "  ".join(
-                f"{q} {res.values[q]:8.3f} ({res.values[q] / lower[q]:.3f})" for q in QUANTITIES)
+            # ratios: sound / sampled, and sound / best attained (the larger of the sampled
+            # maximum and the branch and bound's point values; docs/sound-bounds.md §7.4)
+            print(f"  {label:<14} " + "  ".join(
+                f"{q} {res.values[q]:8.3f} ({res.values[q] / lower[q]:.3f}, "
+                f"{res.values[q] / res.lower[q]:.3f})" for q in QUANTITIES)
                 + f"   {sec:6.2f} s, {res.boxes_evaluated}/{budget} boxes, best lower "
                 + ", ".join(f"{q} {res.lower[q]:.3f}" for q in QUANTITIES))
         out[name] = row

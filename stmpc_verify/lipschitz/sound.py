@@ -22,8 +22,10 @@ split first; an ``inf`` that survives the budget makes the bound ``inf`` (report
 replaced by a finite guess).
 
 Two evaluators (``evaluator``): ``"centred"`` (default; vectorised numpy enclosures and the
-centred forms of docs/sound-bounds.md §2-§3, split rule of §5) and ``"mpmath"`` (the reference:
-natural enclosures by :mod:`mpmath.iv`, steps 1-3 above).
+centred forms of docs/sound-bounds.md §2-§3, split rule of §5, the smooth branches of ``|.|``
+on boxes at a kink of §7 (:mod:`.kinks`) and attained values from kink points and a compass
+search, §7.4) and ``"mpmath"`` (the reference: natural enclosures by :mod:`mpmath.iv`, steps
+1-3 above).
 
 Size: over 400 lines because the one branch-and-bound loop serves both evaluators, and their
 leaf bounds and split rules sit next to it.
@@ -41,6 +43,7 @@ import numpy as np
 from ..interval import IntervalDomainError, interval_eval
 from ..problem import Problem
 from .centred import VERTEX_DIMS, CentredMatrix, VectorReference, centred_bounds
+from .kinks import KinkBranches
 from .norms import QUANTITIES, Weighting, interval_bounds, point_values
 from .sets import MatrixFunction, OperatingSet, ReferenceEnclosure
 
@@ -60,6 +63,18 @@ CENTRED_PROBE = 0.6
 PRIORITY_SHARE = 0.5
 #: Initial time slices of the centred evaluator (at least ``subdivisions``).
 INITIAL_SLICES_CENTRED = 16
+#: Local searches for attained values (centred evaluator, over the set): starts (the live
+#: boxes with the largest bounds) and rounds of the compass search (docs/sound-bounds.md §7.4).
+#: Smallest tolerance, as a fraction of ``rtol``, down to which the centred evaluator halves
+#: its tolerance while budget remains after every refined quantity converged (§5).
+ANYTIME_FLOOR = 1 / 64
+#: The same for the first focus quantity during its solo share of the budget.
+LEAD_FLOOR = 1 / 8
+LOCAL_STARTS = 8
+#: ... and the tolerance halving only for budgets of at least this many boxes (the search costs
+#: about 2 % of the time of a 5000-box bound, a large share of a small quick one).
+LOCAL_MIN_BOXES = 1000
+LOCAL_ITERS = 40
 
 @dataclass
 class SoundResult:
@@ -92,7 +107,7 @@ class _Space:
 
     def __init__(self, problem: Problem, mf: MatrixFunction, oset: OperatingSet,
                  wt: Weighting, along: bool, evaluator: str = "mpmath",
-                 vertex_dims: int = VERTEX_DIMS) -> None:
+                 vertex_dims: int = VERTEX_DIMS, kinks: bool = True) -> None:
         self.p, self.mf, self.oset, self.wt, self.along = problem, mf, oset, wt, along
         self.evaluator, self.vertex_dims = evaluator, vertex_dims
         self.quantities: tuple[str, ...] = QUANTITIES
@@ -113,10 +128,19 @@ class _Space:
             if cm is None:
                 cm = problem._cache[key] = CentredMatrix.from_matrix_function(mf)
             self.cm = cm
+            self.kb = None
+            self.kink_targets: dict[str, float] = {}
+            if kinks:  # the smooth branches of |.| (docs/sound-bounds.md §7), built once
+                key = ("kink-branches", mf.kind, mf.frame)
+                kb = problem._cache.get(key)
+                if kb is None:
+                    kb = problem._cache[key] = KinkBranches.from_matrix_function(mf)
+                self.kb = kb if kb.enabled else None
             self.vref = VectorReference(problem, need_u)
         zspan = oset.z_upper - oset.z_lower
         self.zspan = np.where(zspan > 0, zspan, 1.0)
         self.failed = 0
+        self.max_boxes = 0  # set by sound_bounds (the local search depends on the budget)
 
     def axis_name(self, a: int) -> str:
         if a == 0:
@@ -185,6 +209,22 @@ class _Space:
         enc = self.cm.enclose([zl, ul, xl, udl], [zh, uh, xh, udh])
         self.failed += int(np.sum(enc["failed"]))
         b, vscore = centred_bounds(enc, self.wt, self.quantities, self.vertex_dims)
+        if self.kb is not None:
+            # boxes across a kink: max over the smooth branches, each with its second-order
+            # remainder; both bounds are sound, the smaller is kept (docs/sound-bounds.md §7)
+            usable = np.all(enc["cont"], axis=(1, 2)) & ~enc["failed"]
+            # boxes already below every refined quantity's target need no tighter bound
+            need = np.zeros(LO.shape[0], bool)
+            for q, thr in self.kink_targets.items():
+                need |= b[q] > thr
+            usable &= need if self.kink_targets else True
+            kbnd, kscore, _ = self.kb.bounds([zl, ul, xl, udl], [zh, uh, xh, udh], usable,
+                                             self.wt, self.quantities, self.vertex_dims)
+            better = np.zeros(LO.shape[0], bool)
+            for q in self.quantities:
+                better |= kbnd[q] < b[q]
+                b[q] = np.minimum(b[q], kbnd[q])
+            vscore = np.where(better[:, None], kscore, vscore)
         # split score per parameter axis: t collects the reference variables' scores
         score = np.zeros((LO.shape[0], LO.shape[1]))
         for k, (a, i) in enumerate(self.cm.vars):
@@ -194,6 +234,15 @@ class _Space:
             score[:, ax] += vscore[:, k]
         score = np.where(np.isnan(score), np.inf, score)
         return b, score
+
+    def point_values(self, pts: np.ndarray) -> dict[str, np.ndarray]:
+        """Values of the quantities at parameter points ``(n, 1 + nx + nu)`` of the set."""
+        nx, nu = self.nx, self.nu
+        t = pts[:, 0]
+        xd = self.p.reference.state(t).reshape(nx, t.size)
+        ud = self.p.reference.input(t).reshape(nu, t.size)
+        return point_values(self.mf.evaluate(pts[:, 1:1 + nx].T.copy(),
+                                             pts[:, 1 + nx:].T.copy(), xd, ud), self.wt)
 
     def midpoint_values(self, LO: np.ndarray, HI: np.ndarray) -> dict[str, np.ndarray]:
         """Point values of the quantities at the box midpoints (lower estimates)."""
@@ -208,7 +257,50 @@ class _Space:
         else:
             z = mid[:, 1:1 + nx].T.copy()
             u = mid[:, 1 + nx:].T.copy()
-        return point_values(self.mf.evaluate(z, u, xd, ud), self.wt)
+        vals = point_values(self.mf.evaluate(z, u, xd, ud), self.wt)
+        if self.evaluator == "centred" and self.kb is not None and not self.along:
+            # the midpoints moved onto the kinks (points of the boxes; docs/sound-bounds.md §7.4)
+            lo = [LO[:, 1:1 + nx], LO[:, 1 + nx:]]
+            hi = [HI[:, 1:1 + nx], HI[:, 1 + nx:]]
+            zk, uk, _, _ = self.kb.kink_points([z.T, u.T, xd.T, ud.T], lo + [xd.T, ud.T],
+                                               hi + [xd.T, ud.T])
+            kv = point_values(self.mf.evaluate(zk.T.copy(), uk.T.copy(), xd, ud), self.wt)
+            vals = {q: np.maximum(vals[q], kv[q]) for q in vals}
+        return vals
+
+
+def _local_max(space: _Space, q: str, LO: np.ndarray, HI: np.ndarray, B: np.ndarray,
+               alive: np.ndarray) -> float:
+    """Best value of ``q`` found by a compass search over the set (budgets of at least
+    :data:`LOCAL_MIN_BOXES`; else ``-inf``), started at the midpoints
+    of the :data:`LOCAL_STARTS` live boxes with the largest bounds: each of
+    :data:`LOCAL_ITERS` rounds tries ``+-step`` on every axis of every start in one batch,
+    moves each start to its best improving trial, and halves the steps of the starts that did
+    not improve (deterministic; every trial is a point of the set, so the value is a valid
+    lower value; docs/sound-bounds.md §7.4)."""
+    if space.along or not space.axes or space.max_boxes < LOCAL_MIN_BOXES:
+        return -np.inf
+    axes = np.array(space.axes)
+    order = np.argsort(-np.where(alive, B, -np.inf))[:LOCAL_STARTS]
+    x = 0.5 * (LO[order] + HI[order])
+    lo0, hi0 = space.lo0, space.hi0
+    f = space.point_values(x)[q]
+    f = np.where(np.isfinite(f), f, -np.inf)
+    ns, na = x.shape[0], axes.size
+    step = np.tile(0.125 * (hi0[axes] - lo0[axes]), (ns, 1))        # (ns, na)
+    for _ in range(LOCAL_ITERS):
+        trial = np.repeat(x[:, None, :], 2 * na, axis=1)             # (ns, 2 na, dim)
+        for k, a in enumerate(axes):
+            trial[:, 2 * k, a] = np.minimum(x[:, a] + step[:, k], hi0[a])
+            trial[:, 2 * k + 1, a] = np.maximum(x[:, a] - step[:, k], lo0[a])
+        ft = space.point_values(trial.reshape(-1, x.shape[1]))[q].reshape(ns, 2 * na)
+        ft = np.where(np.isfinite(ft), ft, -np.inf)
+        j = np.argmax(ft, axis=1)
+        up = ft[np.arange(ns), j] > f
+        x = np.where(up[:, None], trial[np.arange(ns), j], x)
+        f = np.where(up, ft[np.arange(ns), j], f)
+        step = np.where(up[:, None], step, 0.5 * step)
+    return float(np.max(f))
 
 
 def _time_score(space: _Space, t0: float, t1: float) -> float:
@@ -358,7 +450,7 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
                  along: bool, lower: dict[str, float], subdivisions: int, max_boxes: int,
                  rtol: float = 0.02, probe: bool = True,
                  focus: tuple[str, ...] | None = None, evaluator: str = "centred",
-                 vertex_dims: int = VERTEX_DIMS) -> SoundResult:
+                 vertex_dims: int = VERTEX_DIMS, kinks: bool = True) -> SoundResult:
     """Interval branch and bound of ``sup`` of each quantity over the set (or along x_d).
 
     Parameters
@@ -381,6 +473,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         reference evaluator (natural enclosures only).
     vertex_dims : int
         Variables whose vertices the centred form enumerates (docs/sound-bounds.md §3).
+    kinks : bool
+        Centred evaluator: also bound the boxes across a kink of ``|.|`` by the smooth
+        branches (docs/sound-bounds.md §7; the smaller bound is kept).
 
     Returns
     -------
@@ -390,7 +485,8 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     t0 = time.perf_counter()
     if evaluator not in EVALUATORS:
         raise ValueError(f"unknown evaluator {evaluator!r} (known: {', '.join(EVALUATORS)})")
-    space = _Space(problem, mf, oset, wt, along, evaluator, vertex_dims)
+    space = _Space(problem, mf, oset, wt, along, evaluator, vertex_dims, kinks)
+    space.max_boxes = max_boxes
     # the refined quantities, and L_P and mu always, get the centred form on every leaf; l2
     # (only reported) keeps the natural bound unless it is refined (docs/sound-bounds.md §5)
     space.quantities = tuple(q for q in QUANTITIES
@@ -402,13 +498,37 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
     best_lo = {q: max(float(lower.get(q, -np.inf)), float(np.max(mids[q]))) for q in QUANTITIES}
     alive = np.ones(LO.shape[0], bool)
     evaluated = LO.shape[0]
+    if evaluator == "centred":  # attained values near the largest bounds (§7.4)
+        for q in focus or QUANTITIES:
+            best_lo[q] = max(best_lo[q], _local_max(space, q, LO, HI, B[q], alive))
     span = np.where(space.hi0 > space.lo0, space.hi0 - space.lo0, 1.0)
     scale = {q: max(abs(best_lo[q]), 0.1 * abs(best_lo["l2"]), 1e-12) for q in QUANTITIES}
     converged = {q: False for q in QUANTITIES}
+    # the tolerance in use per quantity: rtol, halved (centred evaluator) while budget remains
+    # when the quantity is within it -- the lead during its solo share, every refined one
+    # when none is left to split -- so that a good lower value does not stop the refinement
+    # early (the budget is the user's; docs/sound-bounds.md §5)
+    tol = {q: rtol for q in QUANTITIES}
+    anytime = evaluator == "centred" and max_boxes >= LOCAL_MIN_BOXES
+    floor = rtol * ANYTIME_FLOOR if anytime else rtol
+    lead_floor = rtol * LEAD_FLOOR if anytime else rtol
     while True:
+        if evaluator == "centred":  # kink branches only where a refined bound is above target
+            space.kink_targets = {q: best_lo[q] + tol[q] * scale[q] for q in QUANTITIES
+                                  if focus is None or q in focus}
         to_split: set[int] = set()
         # the first focus quantity has the budget to itself for its first PRIORITY_SHARE
         lead = focus[0] if focus else None
+        if lead is not None:  # the lead's convergence now (else a round with the lead just
+            # converged would split nothing and end the refinement)
+            top = float(np.where(alive, B[lead], -np.inf).max())
+            while True:
+                converged[lead] = bool(np.isfinite(top)
+                                       and top - best_lo[lead] <= tol[lead] * scale[lead])
+                if not (converged[lead] and tol[lead] > lead_floor and len(focus) > 1
+                        and evaluated < PRIORITY_SHARE * max_boxes):
+                    break
+                tol[lead] *= 0.5
         solo = (lead is not None and len(focus) > 1 and not converged[lead]
                 and evaluated < PRIORITY_SHARE * max_boxes)
         for q in QUANTITIES:
@@ -417,12 +537,12 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
                 continue
             b = np.where(alive, B[q], -np.inf)
             top = float(b.max())
-            converged[q] = bool(np.isfinite(top) and top - best_lo[q] <= rtol * scale[q])
+            converged[q] = bool(np.isfinite(top) and top - best_lo[q] <= tol[q] * scale[q])
             if converged[q]:
                 continue
             order = np.argsort(-b)[:batch]
             for i in order:
-                if b[i] > best_lo[q] + rtol * scale[q]:
+                if b[i] > best_lo[q] + tol[q] * scale[q]:
                     to_split.add(int(i))
         idx = np.array(sorted(to_split), dtype=int)
         if evaluator == "centred":
@@ -433,6 +553,11 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
             cost = 2 * (int(wide.sum()) * len(space.axes) + int((~wide).sum()))
         else:
             cost = 2 * len(to_split) * (len(space.axes) if probe else 1)
+        refined = [q for q in QUANTITIES if (focus is None or q in focus) and tol[q] > floor]
+        if not to_split and refined and evaluated < max_boxes:
+            for q in refined:
+                tol[q] *= 0.5
+            continue
         if not to_split or evaluated + cost > max_boxes:
             break
         evaluated += cost
@@ -462,9 +587,15 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         alive[idx] = False
         alive = np.concatenate([alive, np.ones(nlo.shape[0], bool)])
         LO, HI = np.vstack([LO, nlo]), np.vstack([HI, nhi])
+    if evaluator == "centred":  # once more near the final largest bounds (reported)
+        for q in focus or QUANTITIES:
+            best_lo[q] = max(best_lo[q], _local_max(space, q, LO, HI, B[q], alive))
     values, worst = {}, {}
     for q in QUANTITIES:
         b = np.where(alive, B[q], -np.inf)
+        if focus is None or q in focus:  # against the requested rtol (the loop's tol may be
+            top = float(b.max())          # smaller)
+            converged[q] = bool(np.isfinite(top) and top - best_lo[q] <= rtol * scale[q])
         i = int(np.argmax(b))
         values[q] = float(b[i])
         worst[q] = {"lower": LO[i].tolist(), "upper": HI[i].tolist(),
