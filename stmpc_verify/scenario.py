@@ -258,6 +258,10 @@ class LipschitzSpec(_Strict):
     sound_boxes: int | None = Field(None, ge=10, description="evaluation budget of the sound "
                                     "branch and bound over the set (default 5000; 3000 with "
                                     "the mpmath evaluator)")
+    kink_branches: bool = Field(
+        False, description="sound bound: also bound the smooth branches of |.| on boxes at a "
+        "kink (docs/sound-bounds.md §7); 0-4 % tighter on the shipped designs, the lipschitz "
+        "stage about 1.8x slower")
     use: Literal["computed", "paper"] = Field(
         "computed", description="which L the trigger and conditions use")
 

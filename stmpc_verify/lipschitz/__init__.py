@@ -348,6 +348,8 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
              if SOUND_EVALUATOR == "centred" else
              "sound upper bound (interval branch and bound with mpmath.iv, mid-radius / "
              "magnitude norm bounds)")
+    if problem.scenario.lipschitz.kink_branches:
+        label += "; smooth branches of |.| on boxes at a kink (docs/sound-bounds.md §7)"
     t = time.perf_counter()
     reason = contract_error
     res = None
@@ -358,7 +360,8 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
             res = sound_bounds(problem, mf, oset, wt, along=along,
                                lower={q: float(smp.values[q].max()) for q in QUANTITIES},
                                subdivisions=subdiv, max_boxes=budget, rtol=rtol,
-                               focus=focus, evaluator=SOUND_EVALUATOR)
+                               focus=focus, evaluator=SOUND_EVALUATOR,
+                               kinks=bool(problem.scenario.lipschitz.kink_branches))
         except UnsupportedOperationError as exc:
             reason = f"no sound interval rule: {exc}"
     secs = time.perf_counter() - t

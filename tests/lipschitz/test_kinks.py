@@ -221,3 +221,31 @@ def test_refinement_continues_when_the_lead_quantity_converges_at_once(falcon_se
                        max_boxes=600, focus=("LP", "mu"))
     assert res.converged["LP"]
     assert res.boxes_evaluated > 0.8 * 600 or res.converged["mu"]
+
+
+def test_scenario_switch_reaches_the_sound_bound(monkeypatch) -> None:
+    """``lipschitz.kink_branches`` (docs/sound-bounds.md §6, "The default") is passed to the
+    sound branch and bound, off by default, and named in the estimate's label when on."""
+    import stmpc_verify.lipschitz as lip
+    from stmpc_verify import load_problem
+    from stmpc_verify.problem import build
+
+    seen: list[bool] = []
+    real = lip.sound_bounds
+
+    def spy(*args, **kw):  # noqa: ANN002,ANN003,ANN202
+        seen.append(kw["kinks"])
+        return real(*args, **kw)
+
+    monkeypatch.setattr(lip, "sound_bounds", spy)
+    base = load_problem("paper-case1-tuned").scenario.with_updates({"lipschitz.samples": 50})
+    P = np.diag([5e3, 7e3, 150.0, 120.0, 390.0, 2.2])
+    labels = {}
+    for on in (False, True):
+        p = build(base.with_updates({"lipschitz.kink_branches": on}))
+        rep = lip.lipschitz_constants(p, P, "reference", methods=("sampled", "sound"),
+                                      max_boxes=20)
+        labels[on] = " ".join(e.label for e in rep.estimates if e.method == "sound")
+    assert base.lipschitz.kink_branches is False
+    assert set(seen) == {False, True} and seen[0] is False
+    assert "kink" in labels[True] and "kink" not in labels[False]
