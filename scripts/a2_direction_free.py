@@ -1,5 +1,5 @@
 """Sampled caps of two direction-free sufficient conditions for Assumption 2(2)
-(docs/sound-region.md §8).
+(docs/sound-region.md §9).
 
 For a certified design (``certificates/NAME.json``: ``P``, ``K``, frame) this script samples the
 largest eigenvalue, over points ``e`` with ``||e||_P = rho`` and times ``t``, of

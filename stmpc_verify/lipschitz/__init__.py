@@ -348,8 +348,6 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
              if SOUND_EVALUATOR == "centred" else
              "sound upper bound (interval branch and bound with mpmath.iv, mid-radius / "
              "magnitude norm bounds)")
-    if problem.scenario.lipschitz.kink_branches:
-        label += "; smooth branches of |.| on boxes at a kink (docs/sound-bounds.md §7)"
     t = time.perf_counter()
     reason = contract_error
     res = None
@@ -365,6 +363,8 @@ def _sound_estimates(problem: Problem, mf, oset, wt, along: bool, scope: str, sm
         except UnsupportedOperationError as exc:
             reason = f"no sound interval rule: {exc}"
     secs = time.perf_counter() - t
+    if res is not None and res.kink_branches:
+        label += "; smooth branches of |.| on boxes at a kink (docs/sound-bounds.md §7)"
     out = []
     for q in QUANTITIES:
         if res is None:

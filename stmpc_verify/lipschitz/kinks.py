@@ -66,9 +66,13 @@ class KinkBranches:
         self.vars = list(variables)
         self.enabled, self.reason = False, ""
         # the sound region's tracer (imported here: the terminal package is heavy to import)
-        from ..terminal.region_sound import _rebuild
+        from ..terminal.region_sound import PreconditionError, _rebuild
 
-        ins, out, sig, args, _ = _rebuild(fun, "branch")
+        try:
+            ins, out, sig, args, _ = _rebuild(fun, "branch")
+        except PreconditionError as exc:  # fmin, fmax, floor, ...: no smooth branches known
+            self.K, self.reason = 0, f"the tracer refuses A: {exc}"
+            return
         self.K = len(sig)
         if not sig:
             self.reason = "no fabs or sign in A"

@@ -63,18 +63,21 @@ CENTRED_PROBE = 0.6
 PRIORITY_SHARE = 0.5
 #: Initial time slices of the centred evaluator (at least ``subdivisions``).
 INITIAL_SLICES_CENTRED = 16
-#: Local searches for attained values (centred evaluator, over the set): starts (the live
-#: boxes with the largest bounds) and rounds of the compass search (docs/sound-bounds.md §7.4).
 #: Smallest tolerance, as a fraction of ``rtol``, down to which the centred evaluator halves
 #: its tolerance while budget remains after every refined quantity converged (§5).
 ANYTIME_FLOOR = 1 / 64
 #: The same for the first focus quantity during its solo share of the budget.
 LEAD_FLOOR = 1 / 8
+#: Local searches for attained values (centred evaluator, over the set): starts (the live
+#: boxes with the largest bounds; docs/sound-bounds.md §7.4).
 LOCAL_STARTS = 8
-#: ... and the tolerance halving only for budgets of at least this many boxes (the search costs
-#: about 2 % of the time of a 5000-box bound, a large share of a small quick one).
-LOCAL_MIN_BOXES = 1000
+#: Rounds of the compass search of each start.
 LOCAL_ITERS = 40
+#: The local search, and the tolerance halving, run only for budgets of at least this many
+#: boxes (the search costs about 2 % of the time of a 5000-box bound, a large share of a small
+#: quick one).
+LOCAL_MIN_BOXES = 1000
+
 
 @dataclass
 class SoundResult:
@@ -92,6 +95,9 @@ class SoundResult:
     seconds: float
     failed_boxes: int = 0
     worst_box: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: Whether the smooth branches of docs/sound-bounds.md §7 were available to this bound
+    #: (asked for, centred evaluator, and a kink structure they apply to).
+    kink_branches: bool = False
 
     def diagnostics(self, q: str) -> dict[str, Any]:
         v, lo = self.values[q], self.lower[q]
@@ -107,7 +113,7 @@ class _Space:
 
     def __init__(self, problem: Problem, mf: MatrixFunction, oset: OperatingSet,
                  wt: Weighting, along: bool, evaluator: str = "mpmath",
-                 vertex_dims: int = VERTEX_DIMS, kinks: bool = True) -> None:
+                 vertex_dims: int = VERTEX_DIMS, kinks: bool = False) -> None:
         self.p, self.mf, self.oset, self.wt, self.along = problem, mf, oset, wt, along
         self.evaluator, self.vertex_dims = evaluator, vertex_dims
         self.quantities: tuple[str, ...] = QUANTITIES
@@ -450,7 +456,7 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
                  along: bool, lower: dict[str, float], subdivisions: int, max_boxes: int,
                  rtol: float = 0.02, probe: bool = True,
                  focus: tuple[str, ...] | None = None, evaluator: str = "centred",
-                 vertex_dims: int = VERTEX_DIMS, kinks: bool = True) -> SoundResult:
+                 vertex_dims: int = VERTEX_DIMS, kinks: bool = False) -> SoundResult:
     """Interval branch and bound of ``sup`` of each quantity over the set (or along x_d).
 
     Parameters
@@ -475,7 +481,9 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
         Variables whose vertices the centred form enumerates (docs/sound-bounds.md §3).
     kinks : bool
         Centred evaluator: also bound the boxes across a kink of ``|.|`` by the smooth
-        branches (docs/sound-bounds.md §7; the smaller bound is kept).
+        branches (docs/sound-bounds.md §7; the smaller bound is kept). Default ``False``, as
+        the scenario's ``lipschitz.kink_branches``; ``SoundResult.kink_branches`` says whether
+        they applied.
 
     Returns
     -------
@@ -604,4 +612,4 @@ def sound_bounds(problem: Problem, mf: MatrixFunction, oset: OperatingSet, wt: W
                        converged=converged, boxes_evaluated=evaluated, leaves=int(alive.sum()),
                        initial_grid=grid, rtol=rtol, max_boxes=max_boxes,
                        seconds=time.perf_counter() - t0, failed_boxes=space.failed,
-                       worst_box=worst)
+                       worst_box=worst, kink_branches=getattr(space, "kb", None) is not None)

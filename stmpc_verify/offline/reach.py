@@ -57,7 +57,7 @@ def fraction_x0(problem: Problem, paper_x0: np.ndarray, f: float) -> list[float]
 
 
 def alpha_rule(c_star: float, delta_s: float, decimals: int = 6) -> float:
-    """``alpha = exp(-c* delta_s / 2)`` rounded to ``decimals`` (the reach scenarios' rule:
+    """``alpha = exp(-c* delta_s / 2)`` rounded up to ``decimals`` (the reach scenarios' rule:
     Assumption 3, docs/math.md §7, holds with ``delta_min = delta_s``).
 
     Parameters
@@ -73,14 +73,17 @@ def alpha_rule(c_star: float, delta_s: float, decimals: int = 6) -> float:
     -------
     float
     """
-    return round(math.exp(-c_star * delta_s / 2.0), decimals)
+    # rounded *up*: a rounded-down alpha would need delta_min > delta_s in Assumption 3
+    scale = 10.0 ** decimals
+    return math.ceil(math.exp(-c_star * delta_s / 2.0) * scale * (1 - 1e-15)) / scale
 
 
 def ellipsoid_extents(problem: Problem, design: Design, rho: float,
                       n_times: int = BOX_TIMES) -> np.ndarray:
-    """Exact half-extents ``max_t rho sqrt((T(t)^T P^-1 T(t))_ii)`` of the error ellipsoid
-    ``{||T(t) x_e||_P <= rho}`` over the reference rotations ``T(t) = T(x_d(t))``,
-    ``t`` in ``[0, simulation.duration + T]`` (docs/bound-forms.md §7.1).
+    """Half-extents ``max_t rho sqrt((T(t)^T P^-1 T(t))_ii)`` of the error ellipsoid
+    ``{||T(t) x_e||_P <= rho}`` over the reference rotations ``T(t) = T(x_d(t))``, the
+    maximum over ``n_times`` points of ``[0, simulation.duration + T]`` (exact per point; the
+    ``lipschitz.set`` check verifies the box; docs/bound-forms.md §7.1).
 
     Parameters
     ----------

@@ -129,6 +129,14 @@ def test_non_affine_or_constant_kink_is_not_branched():
 ASYM = ca.diag(ca.vertcat(ca.fabs(X) - 0.5 * X, -5.0 + 0 * Y))
 
 
+def test_operation_the_tracer_refuses_disables_the_branches_without_an_error():
+    """``fmax`` has no smooth-branch rule: the branches are off with a reason, and the centred
+    bound alone is used (no crash of the lipschitz stage)."""
+    kb = KinkBranches(_fun(ca.diag(ca.vertcat(ca.fabs(X + 0.5), ca.fmax(Y, 0.0)))),
+                      [(0, 0), (0, 1)])
+    assert not kb.enabled and "fmax" in kb.reason
+
+
 def test_asymmetric_oracle_and_broken_variants(monkeypatch):
     """The bound is >= 0.75; only the sigma = +1 branch, or the centre's branch over the
     whole box (what a second-order Taylor model across the kink computes), gives 0.5."""
@@ -203,8 +211,17 @@ def test_kink_branches_tighten_the_falcon_bound_and_lower_values_are_attained(fa
     assert on.values["mu"] <= off.values["mu"] + 1e-9
     assert on.values["mu"] < off.values["mu"] - 1e-3      # the branches do something here
     # with the compass search of §7.4 (budgets >= LOCAL_MIN_BOXES)
-    searched = sound_bounds(p, mf, oset, wt, **{**kw, "max_boxes": 1000})
-    assert searched.lower["mu"] > on.lower["mu"]
+    searched = sound_bounds(p, mf, oset, wt, kinks=True, **{**kw, "max_boxes": 1000})
+    assert searched.kink_branches and on.kink_branches and not off.kink_branches
+    import stmpc_verify.lipschitz.sound as snd
+
+    real = snd._local_max
+    snd._local_max = lambda *a, **k: -np.inf   # the same budget without the compass search
+    try:
+        unsearched = sound_bounds(p, mf, oset, wt, kinks=True, **{**kw, "max_boxes": 1000})
+    finally:
+        snd._local_max = real
+    assert searched.lower["mu"] > unsearched.lower["mu"]
     for res in (on, off, searched):
         for q in Q:
             assert res.lower[q] <= res.values[q], (q, res.lower[q], res.values[q])
@@ -217,8 +234,8 @@ def test_refinement_continues_when_the_lead_quantity_converges_at_once(falcon_se
     from stmpc_verify.lipschitz.sound import sound_bounds
 
     p, oset, mf, wt = falcon_set
-    res = sound_bounds(p, mf, oset, wt, along=False, lower={"LP": 1e9}, subdivisions=2,
-                       max_boxes=600, focus=("LP", "mu"))
+    res = sound_bounds(p, mf, oset, wt, kinks=True, along=False, lower={"LP": 1e9},
+                       subdivisions=2, max_boxes=600, focus=("LP", "mu"))
     assert res.converged["LP"]
     assert res.boxes_evaluated > 0.8 * 600 or res.converged["mu"]
 
