@@ -29,7 +29,22 @@ def closed_forms(problem: Problem, design: Design, fc: dict[str, Any],
 
 def closed_form_inputs(problem: Problem, design: Design, fc: dict[str, Any],
                        lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
-    """The inputs of the closed-form checks (no check is evaluated)."""
+    """The inputs of the closed-form checks (no check is evaluated).
+
+    Parameters
+    ----------
+    problem, design : Problem, Design
+    fc : dict
+        The frame constants of the certify pipeline (``lam_max_P``, ``lam_min_P``, ...).
+    lhs : dict
+        Theorem 1's left side (or the reason it is missing).
+    data : StageData
+        Supplies the recorded Lipschitz quantities (labels of ``L`` and ``mu``).
+
+    Returns
+    -------
+    ClosedFormInputs
+    """
     return ClosedFormInputs(
         r=design.r, d=design.d, T=problem.T, eta=design.eta, L=design.L,
         L_label=design.L_source, L_evidence=Evidence(design.L_evidence.check_level),
@@ -48,7 +63,17 @@ def closed_form_inputs(problem: Problem, design: Design, fc: dict[str, Any],
 def overflow_inputs(problem: Problem, design: Design, fc: dict[str, Any],
                     lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
     """The inputs of closed forms that overflowed (:func:`overflow_reason`), recorded in
-    ``data`` without any check."""
+    ``data`` without any check.
+
+    Parameters
+    ----------
+    problem, design, fc, lhs, data
+        As for :func:`closed_form_inputs`; ``data.quantities["closed_form_inputs"]`` is set.
+
+    Returns
+    -------
+    ClosedFormInputs
+    """
     inp = closed_form_inputs(problem, design, fc, lhs, data)
     data.quantities["closed_form_inputs"] = _inp_data(inp)
     return inp
@@ -63,7 +88,19 @@ def overflow_reason(problem: Problem, design: Design, exc: BaseException) -> str
     ``1.8e308``), with the exponents that decide it: ``g T`` for the growth constant of the
     bound form in use (``mu`` for ``lognorm``) and for ``L``, and ``log10`` of the consistent
     threshold ``theta = (r - d) e^{-g T}`` (rule (14); docs/bound-forms.md §2, §7).  The
-    checks are then ``inconclusive``, never ``holds`` or ``fails``."""
+    checks are then ``inconclusive``, never ``holds`` or ``fails``.
+
+    Parameters
+    ----------
+    problem, design : Problem, Design
+    exc : BaseException
+        The ``OverflowError`` raised by the closed forms.
+
+    Returns
+    -------
+    str
+        One line, starting with :data:`OVERFLOW_REASON`.
+    """
     T = float(problem.T)
     g, L = float(design.growth), float(design.L)
     rd = design.r - design.d

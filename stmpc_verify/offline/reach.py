@@ -164,7 +164,19 @@ def reach_variant(base: Scenario, *, T: float, x0: list[float] | None = None,
 
 def x0_in_box(problem: Problem, box: list[float]) -> bool:
     """Whether the initial error ``x0 - x_d(0)`` lies in the reference box ``|z_i| <= h_i``
-    (the ``x0`` part of ``lipschitz.set``)."""
+    (the ``x0`` part of ``lipschitz.set``).
+
+    Parameters
+    ----------
+    problem : Problem
+        Supplies ``x0`` and the reference.
+    box : list of float
+        Half-widths ``h``.
+
+    Returns
+    -------
+    bool
+    """
     e0 = problem.error(problem.x0, 0.0)
     return bool(np.all(np.abs(e0) <= np.asarray(box, float)))
 
@@ -218,7 +230,30 @@ def fraction_variant_ok(base: Scenario, design: Design, *, T: float, paper_x0: n
                         box: list[float], alpha: float, seed: int
                         ) -> Callable[[float], tuple[bool, dict[str, Any]]]:
     """A predicate ``f -> (ok, info)``: ``x0`` at fraction ``f`` lies in the box and H5 holds
-    there (:func:`h5_holds`) for the fixed ``design``."""
+    there (:func:`h5_holds`) for the fixed ``design``.
+
+    Parameters
+    ----------
+    base : Scenario
+        The scenario the variants are built from (:func:`reach_variant`).
+    design : Design
+        The fixed design (it does not depend on ``x0``).
+    T : float
+        Horizon and control period.
+    paper_x0 : numpy.ndarray
+        The paper's initial state.
+    box : list of float
+        ``lipschitz.box_halfwidth`` of the variants.
+    alpha : float
+        ``terminal.alpha`` of the variants.
+    seed : int
+        The ``certify`` seed whose H5 stage is reproduced.
+
+    Returns
+    -------
+    callable
+        ``f -> (bool, dict)``.
+    """
     ref_problem = build(reach_variant(base, T=T, alpha=alpha, box=box))
 
     def check(f: float) -> tuple[bool, dict[str, Any]]:
