@@ -103,12 +103,23 @@ def _has(rep: Any, q: str, m: str) -> bool:
         return False
 
 
+#: Time-grid points of ``lipschitz.set``.
+SET_TIMES = 401
+
+
+def reference_frames(problem: Problem, design: Design, n_times: int
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(times, x_d, T)``: ``n_times`` points of ``[0, simulation.duration + T]``, the
+    reference states there ``(n_t, nx)`` and the design's frame matrices ``(n_t, nx, nx)``."""
+    times = np.linspace(0.0, problem.scenario.simulation.duration + problem.T, n_times)
+    xd = problem.reference.state(times).T
+    return times, xd, np.array([design.frame_matrix(problem, x) for x in xd])
+
+
 def set_containment(problem: Problem, design: Design, rep: Any) -> Check:
     """``lipschitz.set``: the Lipschitz operating set contains the reachable errors."""
     oset = rep.operating_set
-    times = np.linspace(0.0, problem.scenario.simulation.duration + problem.T, 401)
-    xd = problem.reference.state(times).T
-    frames = np.array([design.frame_matrix(problem, x) for x in xd])
+    times, xd, frames = reference_frames(problem, design, SET_TIMES)
     lower, upper = np.asarray(oset["z_lower"], float), np.asarray(oset["z_upper"], float)
     if oset["kind"] == "reference-box":
         centers, point = np.zeros_like(xd), problem.error(problem.x0, 0.0)

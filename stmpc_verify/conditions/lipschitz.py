@@ -74,6 +74,26 @@ def reachable_radius(r: float, d: float, N: int) -> float:
     return r + d * (N - 1)
 
 
+def ellipsoid_extents(P: np.ndarray, frames: np.ndarray, rho: float) -> np.ndarray:
+    """Half-extents ``rho sqrt((T^T P^-1 T)_ii)`` of the inertial image ``T^T e`` of the
+    P-ellipsoid ``{||e||_P <= rho}`` along each coordinate, for every frame ``T`` (exact per
+    frame; constraint (10), docs/math.md §5).
+
+    Parameters
+    ----------
+    P : (nx, nx) array
+    frames : (n_t, nx, nx) array
+        ``T(t)``.
+    rho : float
+
+    Returns
+    -------
+    (n_t, nx) array
+    """
+    Pinv = np.linalg.inv(P)
+    return np.array([rho * np.sqrt(np.clip(np.diag(T.T @ Pinv @ T), 0, None)) for T in frames])
+
+
 def operating_set_containment(*, P: np.ndarray, frames: np.ndarray, rho: float,
                               lower: np.ndarray, upper: np.ndarray, centers: np.ndarray,
                               x0_point: np.ndarray, times: np.ndarray) -> Check:
@@ -98,8 +118,7 @@ def operating_set_containment(*, P: np.ndarray, frames: np.ndarray, rho: float,
     x0_point : (nx,) array
         The initial error (``reference-box``) or initial state (``absolute-box``).
     """
-    Pinv = np.linalg.inv(P)
-    ext = np.array([rho * np.sqrt(np.clip(np.diag(T.T @ Pinv @ T), 0, None)) for T in frames])
+    ext = ellipsoid_extents(P, frames, rho)
     lo = np.broadcast_to(lower, ext.shape)
     hi = np.broadcast_to(upper, ext.shape)
     room_hi, room_lo = hi - centers, centers - lo

@@ -26,13 +26,15 @@ from typing import Any
 
 import numpy as np
 
+from ..conditions.lipschitz import ellipsoid_extents as extents
 from ..design import Design
 from ..problem import Problem, build
 from ..scenario import Scenario
 
 #: Relative margin of the Lipschitz box over the exact ellipsoid extents.
 BOX_MARGIN = 0.02
-#: Time-grid points for the ellipsoid extents (the ``lipschitz.set`` check uses 401).
+#: Time-grid points for the ellipsoid extents (the ``lipschitz.set`` check uses
+#: :data:`stmpc_verify.certify.lipschitz_stage.SET_TIMES`).
 BOX_TIMES = 4001
 
 
@@ -101,12 +103,10 @@ def ellipsoid_extents(problem: Problem, design: Design, rho: float,
     numpy.ndarray
         ``(nx,)`` half-extents.
     """
-    times = np.linspace(0.0, problem.scenario.simulation.duration + problem.T, n_times)
-    xd = np.asarray(problem.reference.state(times)).T
-    Pinv = np.linalg.inv(design.P)
-    diag = np.array([np.diag(F.T @ Pinv @ F)
-                     for F in (design.frame_matrix(problem, x) for x in xd)])
-    return rho * np.sqrt(np.clip(diag, 0.0, None)).max(axis=0)
+    from ..certify.lipschitz_stage import reference_frames
+
+    _, _, frames = reference_frames(problem, design, n_times)
+    return extents(design.P, frames, rho).max(axis=0)
 
 
 def ellipsoid_box(problem: Problem, design: Design, rho: float, *,
