@@ -83,6 +83,23 @@ def _required_failed(data: StageData, bound: str) -> list[str]:
     return [c.id for c in data.checks if c.id in req and c.verdict == "fails"]
 
 
+def _no_eta_max(data: StageData, blocker: str) -> None:
+    """No ``eta_max`` was computed (fail-fast, overflow): the quantities say why."""
+    data.quantities.update({"eta_max": None, "eta_max_closed_form": None,
+                            "eta_max_per_check": {}, "eta_max_blockers": [blocker]})
+
+
+def _not_evaluated(data: StageData, bound: str, reason: str) -> None:
+    """Every required check the pipeline did not reach becomes ``inconclusive`` with
+    ``reason`` (never ``holds``)."""
+    done = {c.id for c in data.checks}
+    for cid in required_checks(bound):
+        if cid not in done:
+            data.checks.append(inconclusive_check(
+                id=cid, condition=cid, form="toolkit", title=cid, equation="",
+                formula="", sense="<=", method="not evaluated", reason=reason))
+
+
 def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             fail_fast: bool = False, progress: ProgressFn | None = None) -> Certificate:
     """Certify a scenario: run every stage, evaluate every check, decide the verdict.
@@ -210,27 +227,14 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             inp = probe_inp
             data.quantities.setdefault("closed_form_inputs", probe.quantities.get(
                 "closed_form_inputs"))
-            data.quantities.update({"eta_max": None, "eta_max_closed_form": None,
-                                    "eta_max_per_check": {},
-                                    "eta_max_blockers": ["not computed: fail-fast"]})
+            _no_eta_max(data, "not computed: fail-fast")
         data.notes.append("fail-fast: stopped after a stage that failed a required check ("
                           + ", ".join(_required_failed(data, bound)) + ")")
-        done = {c.id for c in data.checks}
-        for cid in required_checks(bound):
-            if cid not in done:
-                data.checks.append(inconclusive_check(
-                    id=cid, condition=cid, form="toolkit", title=cid, equation="",
-                    formula="", sense="<=", method="not evaluated", reason=FAIL_FAST_REASON))
+        _not_evaluated(data, bound, FAIL_FAST_REASON)
     if overflow:   # the closed forms could not be evaluated: their checks are inconclusive
         data.notes.append(overflow[0])
-        data.quantities.update({"eta_max": None, "eta_max_closed_form": None,
-                                "eta_max_per_check": {}, "eta_max_blockers": [overflow[0]]})
-        done = {c.id for c in data.checks}
-        for cid in required_checks(bound):
-            if cid not in done:
-                data.checks.append(inconclusive_check(
-                    id=cid, condition=cid, form="toolkit", title=cid, equation="",
-                    formula="", sense="<=", method="not evaluated", reason=overflow[0]))
+        _no_eta_max(data, overflow[0])
+        _not_evaluated(data, bound, overflow[0])
     verdict, reasons = certificate_verdict(data.checks, bound)
     q = (quantities(problem, design, inp, data) if inp is not None
          else {**({"design": design.to_data()} if design is not None else {}),
