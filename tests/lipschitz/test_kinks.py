@@ -197,7 +197,8 @@ def falcon_set():
     return p, oset, mf, wt
 
 
-def test_kink_branches_tighten_the_falcon_bound_and_lower_values_are_attained(falcon_set):
+def test_kink_branches_tighten_the_falcon_bound_and_lower_values_are_attained(falcon_set,
+                                                                              monkeypatch):
     """Same budget, with and without the branches of §7: the bound with them is not larger
     (the smaller valid bound is kept per box) and both are above every attained value; the
     attained lower values (midpoints, kink points, local search) are values of A at points of
@@ -215,12 +216,9 @@ def test_kink_branches_tighten_the_falcon_bound_and_lower_values_are_attained(fa
     assert searched.kink_branches and on.kink_branches and not off.kink_branches
     import stmpc_verify.lipschitz.sound as snd
 
-    real = snd._local_max
-    snd._local_max = lambda *a, **k: -np.inf   # the same budget without the compass search
-    try:
-        unsearched = sound_bounds(p, mf, oset, wt, kinks=True, **{**kw, "max_boxes": 1000})
-    finally:
-        snd._local_max = real
+    # the same budget without the compass search
+    monkeypatch.setattr(snd, "_local_max", lambda *a, **k: -np.inf)
+    unsearched = sound_bounds(p, mf, oset, wt, kinks=True, **{**kw, "max_boxes": 1000})
     assert searched.lower["mu"] > unsearched.lower["mu"]
     for res in (on, off, searched):
         for q in Q:
