@@ -208,13 +208,18 @@ class TerminalSpec(_Strict):
     worst_case_starts: int = Field(16, ge=1)
     region_evidence: Literal["worst-case-search", "sound"] = Field(
         "worst-case-search", description="evidence level Assumption 2(2) on X_r must reach "
-        "(A2.region); 'sound' = the ray-wise Taylor bound of docs/sound-region.md")
+        "(A2.region); 'sound' = a branch and bound of docs/sound-region.md")
+    sound_method: Literal["auto", "taylor", "ray"] = Field(
+        "auto", description="sound branch and bound: 'taylor' = origin Taylor bound of the "
+        "smooth branches (docs/sound-region.md §10), 'ray' = ray-wise bound (§2-§6), 'auto' = "
+        "taylor, and ray only where taylor's preconditions fail")
     sound_budget: float = Field(20.0, gt=0, le=3600, description="seconds for the sound "
                                 "level's branch and bound (docs/sound-region.md §6)")
     sound_evals: int | None = Field(None, ge=1, description="leaf evaluations for the sound "
                                     "level's branch and bound: a budget that does not depend "
                                     "on the machine (docs/sound-region.md §8); the seconds of "
-                                    "sound_budget stay a cap")
+                                    "sound_budget stay a cap (a Taylor leaf costs about 1/100 "
+                                    "of a ray leaf)")
 
     @model_validator(mode="after")
     def _two_of_three(self) -> TerminalSpec:

@@ -54,14 +54,19 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
     """A2.region at the design's ``r`` (evidence per level, the engine's
     ``assumption2_evidence``) and the largest radius per level (``terminal_region``; reused
     from the terminal design when it computed one)."""
-    from ..terminal.region import RegionResult, assumption2_evidence, terminal_region
+    from ..terminal.region import (
+        SOUND_RECORD_KEYS,
+        RegionResult,
+        assumption2_evidence,
+        terminal_region,
+    )
 
     ev = assumption2_evidence(problem, design.P, design.K, design.frame, design.r, seed=seed)
     check = lyapunov_region(
         r=design.r, evidence=ev,
         method="dense sampling of X_r x t (seeded), multi-start IPOPT worst-case search, "
-               "interval-Hessian and ray-wise Taylor sound tests (stmpc_verify.terminal.region, "
-               "docs/sound-region.md)")
+               "interval-Hessian test and the branch and bound of the origin Taylor or "
+               "ray-wise bound (stmpc_verify.terminal.region, docs/sound-region.md)")
     check = require_level(check, problem.scenario.terminal.region_evidence)
     data.checks.append(check)
     reg = term.region
@@ -79,9 +84,7 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
                                      for k, v in reg.worst.items()}}
     snd = ev.get("sound") or {}
     if "leaves" in snd or "reason" in snd:   # the ray-wise bound ran (docs/sound-region.md §6)
-        out["sound_ray"] = {k: snd.get(k) for k in ("r", "r_target", "verdict", "leaves",
-                                                     "evals", "orders", "limiting", "stopped",
-                                                     "reason", "time")}
+        out["sound_ray"] = {k: snd.get(k) for k in SOUND_RECORD_KEYS}
     smp = ev.get("sampled")
     if smp is not None:
         E = np.asarray(smp["e"], float)

@@ -26,10 +26,12 @@
     slab; an interval matrix ``[C - D, C + D]`` is NSD if ``lambda_max(C) + ||D||_2 <= 0``
     (padded for floating-point rounding of the eigenvalue). When the test fails, or the
     enclosure cannot be computed, the level says so (``inconclusive``), never ``holds``.
-    When that box test fails, the ray-wise Taylor branch and bound of
-    :mod:`stmpc_verify.terminal.region_sound` (docs/sound-region.md) is the second sound proof;
-    it runs for a bare :class:`TerminalSystem` and for scenarios with
-    ``terminal.region_evidence = "sound"`` (budget ``terminal.sound_budget`` seconds).
+    When that box test fails, a branch and bound is the second sound proof (:func:`sound_bound`:
+    the origin Taylor bound of :mod:`stmpc_verify.terminal.region_taylor`, docs/sound-region.md
+    §10, or the ray-wise bound of :mod:`stmpc_verify.terminal.region_sound`, §2-§6, per
+    ``terminal.sound_method``); it runs for a bare :class:`TerminalSystem` and for scenarios
+    with ``terminal.region_evidence = "sound"`` (budgets ``terminal.sound_evals`` leaves and
+    ``terminal.sound_budget`` seconds).
 
 For each level the largest admissible ``r`` (not above the H4 radius) is found by bisection;
 the max of ``g`` over nested ellipsoids is non-decreasing in ``r``.
@@ -359,7 +361,7 @@ def assumption2_evidence(problem: Problem | TerminalSystem, P: np.ndarray, K: np
                          argmax_t=s["argmax_t"], holds=s["holds"])
     if "sound" in levels:
         out["sound"] = _sound_at(system, P, K, r, _budget(ts), ray=_ray_on(ts),
-                                 max_evals=_evals(ts))
+                                 max_evals=_evals(ts), method=_method(ts))
     return out
 
 
@@ -368,28 +370,69 @@ def _budget(tsp: Any) -> float:
 
 
 def _evals(tsp: Any) -> int:
-    """``terminal.sound_evals``: the leaf-evaluation budget of the ray-wise branch and bound
+    """``terminal.sound_evals``: the leaf-evaluation budget of the sound branch and bound
     (deterministic, unlike the seconds of ``sound_budget``; docs/sound-region.md §8)."""
     n = getattr(tsp, "sound_evals", None) if tsp is not None else None
     return 10_000_000 if n is None else int(n)
 
 
+#: What a certificate keeps of a sound branch and bound (docs/sound-region.md §8).
+SOUND_RECORD_KEYS = ("bound", "fallback", "r", "r_target", "verdict", "leaves", "evals",
+                     "orders", "limiting", "stopped", "reason", "time")
+
+
+def _method(tsp: Any) -> str:
+    """``terminal.sound_method`` (docs/sound-region.md §10.6): ``auto`` (default), ``taylor``
+    or ``ray``."""
+    return str(getattr(tsp, "sound_method", "auto")) if tsp is not None else "auto"
+
+
+def sound_bound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
+                budget: float, max_evals: int = 10_000_000,
+                method: str = "auto") -> dict[str, Any]:
+    """The sound branch and bound for ``V_dot + E <= 0`` up to ``r``.
+
+    ``method = "taylor"``: the origin Taylor bound of the smooth branches
+    (:func:`.region_taylor.taylor_radius`, docs/sound-region.md §10); ``"ray"``: the ray-wise
+    bound (:func:`.region_sound.sound_radius`, §2-§6); ``"auto"``: the Taylor bound, and the
+    ray-wise one only when the Taylor bound's preconditions fail (``inconclusive``). Both
+    are sound, so the fallback never turns a failed proof into a pass; the record says which
+    ran (``bound``) and why (``fallback``).
+    """
+    from .region_sound import sound_radius
+    from .region_taylor import taylor_radius
+
+    if method not in ("auto", "taylor", "ray"):
+        raise ValueError(f"sound method must be 'auto', 'taylor' or 'ray', got {method!r}")
+    if method in ("auto", "taylor"):
+        out = taylor_radius(system, P, K, r, time_budget=budget, max_evals=max_evals)
+        out["bound"] = "taylor"
+        if method == "taylor" or out["verdict"] != "inconclusive":
+            return out
+        ray = sound_radius(system, P, K, r, time_budget=budget, max_evals=max_evals)
+        ray.update(bound="ray", fallback=f"origin Taylor bound inconclusive: {out['reason']}")
+        return ray
+    out = sound_radius(system, P, K, r, time_budget=budget, max_evals=max_evals)
+    out["bound"] = "ray"
+    return out
+
+
 def _ray_on(tsp: Any) -> bool:
-    """The ray-wise branch and bound runs when the scenario asks for the sound level
+    """The sound branch and bound runs when the scenario asks for the sound level
     (``terminal.region_evidence = "sound"``) or for a bare :class:`TerminalSystem`."""
     return tsp is None or tsp.region_evidence == "sound"
 
 
 def _sound_at(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
-              budget: float, ray: bool = True, max_evals: int = 10_000_000) -> dict[str, Any]:
-    """``sound`` evidence at ``r``: the box-Hessian test, then the ray-wise Taylor branch and
-    bound of docs/sound-region.md when the first does not pass (either proof suffices)."""
-    from .region_sound import sound_radius
-
+              budget: float, ray: bool = True, max_evals: int = 10_000_000,
+              method: str = "auto") -> dict[str, Any]:
+    """``sound`` evidence at ``r``: the box-Hessian test, then the branch and bound of
+    :func:`sound_bound` (docs/sound-region.md) when the first does not pass (either proof
+    suffices)."""
     rec = assumption2_sound(system, P, K, r)
     if rec.get("verdict") == "holds" or not ray:
         return rec
-    ray = sound_radius(system, P, K, r, time_budget=budget, max_evals=max_evals)
+    ray = sound_bound(system, P, K, r, budget, max_evals, method)
     ray["box_hessian"] = {k: rec.get(k) for k in ("verdict", "max_value", "reason")}
     if ray["verdict"] == "inconclusive" and rec.get("verdict") != "inconclusive":
         ray["verdict"] = rec["verdict"]   # the box test decided "fails-test"
@@ -466,10 +509,9 @@ class RegionResult:
 
 
 def _ray_sound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
-               budget: float, max_evals: int = 10_000_000) -> dict[str, Any]:
-    from .region_sound import sound_radius
-
-    return sound_radius(system, P, K, r, time_budget=budget, max_evals=max_evals)
+               budget: float, max_evals: int = 10_000_000, method: str = "auto"
+               ) -> dict[str, Any]:
+    return sound_bound(system, P, K, r, budget, max_evals, method)
 
 
 def _jsonable(obj: Any) -> Any:
@@ -518,8 +560,8 @@ def terminal_region(problem: Problem | TerminalSystem, P: np.ndarray, K: np.ndar
     The H4 radius ``r_u`` caps every level. ``sampled`` and ``worst-case-search`` are bisected
     (the worst-case bracket starts at the sampled radius: its maxima dominate the sampled ones).
     ``sound`` tests the worst-case radius and ``sound_trials - 1`` radii shrunk by
-    :data:`SOUND_SHRINK` each with the box-Hessian test, then runs the ray-wise Taylor branch
-    and bound of docs/sound-region.md towards ``min(r_u, worst-case radius)``; the larger proved
+    :data:`SOUND_SHRINK` each with the box-Hessian test, then runs the branch and bound of
+    :func:`sound_bound` towards ``min(r_u, worst-case radius)``; the larger proved
     radius is the sound radius (a certified lower bound, not a bisection optimum), else ``None``.
     ``alpha`` (default: the scenario's) gives ``d = alpha r`` per level.
     """
@@ -608,17 +650,15 @@ def terminal_region(problem: Problem | TerminalSystem, P: np.ndarray, K: np.ndar
                 break
             r_try *= SOUND_SHRINK
         r_cap = min(float(r_u), float(rs.get("worst-case-search") or r_s))
-        ray = (_ray_sound(system, P, K, r_cap, _budget(tsp), _evals(tsp))
+        ray = (_ray_sound(system, P, K, r_cap, _budget(tsp), _evals(tsp), _method(tsp))
                if r_cap > 0 and _ray_on(tsp) else None)
         if ray is not None and ray.get("r") and ray["r"] > (rs["sound"] or 0.0):
             rs["sound"] = float(ray["r"])
         worst["sound"] = {"trials": trials, "method": "interval Hessian over the bounding "
-                          "box of X_r, time slabs; ray-wise Taylor branch and bound "
-                          "(docs/sound-region.md)",
+                          "box of X_r, time slabs; branch and bound of the origin Taylor "
+                          "bound or the ray-wise bound (docs/sound-region.md)",
                           "ray": None if ray is None else
-                          {k: ray.get(k) for k in ("r", "r_target", "verdict", "leaves", "evals",
-                                                   "orders", "limiting", "stopped", "reason",
-                                                   "time")}}
+                          {k: ray.get(k) for k in SOUND_RECORD_KEYS}}
         if rs["sound"] is None:
             notes.append("sound level: no radius passed the Hessian/interval test "
                          "(inconclusive, not a failure)")

@@ -1,0 +1,66 @@
+"""Sound level of Assumption 2(2): the ray-wise bound against the origin Taylor bound.
+
+Usage::
+
+    python benchmarks/sound_region.py [SCENARIO ...] [--seconds 90] [--json OUT]
+
+For each design (default: ``paper-case1-reach``, ``paper-case2-reach``), with ``P``, ``K`` and
+the frame of the shipped certificate ``certificates/SCENARIO.json`` and the worst-case-search
+radius of that certificate as the target, runs both branch and bounds of
+docs/sound-region.md (``sound_radius``, §2-§6; ``taylor_radius``, §10) for the same wall-clock
+budget, one after the other in one process, and prints the proved radius, the leaf
+evaluations, the ratio of the target to the proved radius and why each stopped. Read the
+radii as "proved within this budget on this machine": both searches are anytime, and a
+longer budget never proves less.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+DESIGNS = ("paper-case1-reach", "paper-case2-reach")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenarios", nargs="*", default=list(DESIGNS))
+    ap.add_argument("--seconds", type=float, default=90.0)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    import numpy as np
+
+    from stmpc_verify.problem import build
+    from stmpc_verify.scenario import load_scenario
+    from stmpc_verify.terminal.region_sound import sound_radius
+    from stmpc_verify.terminal.region_taylor import taylor_radius
+    from stmpc_verify.terminal.system import terminal_system
+
+    rows = []
+    for name in args.scenarios:
+        q = json.loads(Path(f"certificates/{name}.json").read_text())["quantities"]
+        P, K = np.array(q["P"]), np.array(q["K"])
+        target = float(q["region"]["r_by_level"]["worst-case-search"])
+        system = terminal_system(build(load_scenario(name)), q["frame"])
+        for label, fn in (("ray (§2-§6)", sound_radius), ("taylor (§10)", taylor_radius)):
+            res = fn(system, P, K, target, time_budget=args.seconds)
+            r = res.get("r")
+            rows.append({"design": name, "bound": label, "target": target, "r": r,
+                         "evals": res.get("evals"), "time": res.get("time"),
+                         "stopped": res.get("stopped") or res.get("reason")})
+    print(f"| design | bound | r_wc | proved r | r_wc / r | leaf evaluations | seconds |"
+          f"  (budget {args.seconds:g} s each)")
+    print("|---|---|---|---|---|---|---|")
+    for x in rows:
+        ratio = "-" if not x["r"] else f"{x['target'] / x['r']:.1f}"
+        r = "-" if x["r"] is None else f"{x['r']:.4g}"
+        print(f"| {x['design']} | {x['bound']} | {x['target']:.4g} | {r} | {ratio} | "
+              f"{x['evals']} | {x['time']:.0f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,189 @@
+"""Sound level of Assumption 2 by origin Taylor bounds of the smooth branches
+(docs/sound-region.md §10): exact scalar oracles, damping that crosses zero, broken variants
+(remainder dropped, crossings ignored) that samples refute, the preconditions, and the AUV
+design (no sampled violation inside the proved radius)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import stmpc_verify.terminal.region_taylor as rt
+from stmpc_verify.terminal import TerminalSystem, assumption2_sampled
+from stmpc_verify.terminal.region_taylor import taylor_radius
+
+ROOT = Path(__file__).resolve().parents[2]
+P1, K1 = np.eye(1), np.array([[1.0]])
+
+
+def _scalar(rhs, t_range=(0.0, 0.0)) -> TerminalSystem:  # noqa: ANN001
+    """``de/dt = rhs(e, u, t)``, ``Q = 1``, ``R = 0.01``; with ``u = -e`` and ``P = 1``,
+    ``g = 2 e rhs(e, -e, t) + 1.01 e^2``."""
+    e, u, t = ca.SX.sym("e", 1), ca.SX.sym("u", 1), ca.SX.sym("t")
+    F = ca.Function("F", [e, u, t], [rhs(e, u, t)])
+    return TerminalSystem(F, ca.Function("Q", [t], [ca.DM(1.0)]), 0.01 * np.eye(1),
+                          ca.Function("ud", [t], [ca.DM(0.0)]), [-10.0], [10.0], t_range)
+
+
+def _true_radius(system: TerminalSystem, side_max: float = 5.0) -> float:
+    """Smallest ``|e|`` (either sign, every sampled time) with ``g > 0``, on a fine grid."""
+    e = np.linspace(-side_max, side_max, 200001)
+    ts = system.times(7)
+    g = np.zeros_like(e)
+    for t in ts:
+        f = np.array(system.F(e[None, :], -e[None, :], t)).ravel()
+        g = np.maximum(g, 2 * e * f + 1.01 * e * e)
+    bad = np.abs(e[g > 0])
+    return float(bad.min()) if bad.size else np.inf
+
+
+@pytest.mark.parametrize("power", [2, 3])
+def test_polynomial_oracles_are_exact(power: int) -> None:
+    """``g = -0.99 e^2 + 2 e^(p+1)``: the quadratic-plus-cubic (p = 2) and the quartic (p = 3)
+    Taylor bounds are exact, so the proved radius is the true one, 0.495^(1/(p-1))."""
+    true = 0.495 ** (1.0 / (power - 1))
+    res = taylor_radius(_scalar(lambda e, u, t: u + e ** power), P1, K1, 1.0)
+    assert res["verdict"] == "fails-test"
+    assert res["r"] == pytest.approx(true, rel=1e-6)
+    assert res["r"] <= true
+
+
+def test_broken_variant_without_fourth_order_remainder_is_refuted(monkeypatch) -> None:
+    """Dropping ``D`` (the fourth-derivative bound) claims the whole target on the quartic
+    oracle; samples refute the claim, while the real bound passes them."""
+    sys3 = _scalar(lambda e, u, t: u + e ** 3)
+    good = taylor_radius(sys3, P1, K1, 1.0)
+    assert assumption2_sampled(sys3, P1, K1, good["r"], n=400, seed=0)["holds"]
+    monkeypatch.setattr(rt, "quartic_bound", lambda *a, **k: np.zeros(a[1].shape[0]))
+    bad = taylor_radius(sys3, P1, K1, 1.0)
+    assert bad["verdict"] == "holds"
+    assert not assumption2_sampled(sys3, P1, K1, bad["r"], n=400, seed=0)["holds"]
+
+
+def _anti_damping(a0: float, c: float = 0.0) -> TerminalSystem:
+    """``de/dt = u + |e + a0| (e + a0) - |a0| a0 + c e^2``: a damping-type term whose
+    argument crosses zero at ``e = -a0``; with ``a0 = 0.1``, ``c = -1`` the origin's branch
+    alone is negative on the whole negative side, and the radius there is set by the branch
+    past the crossing."""
+    def rhs(e, u, t):  # noqa: ANN001,ANN202
+        x = e + a0                     # one expression: its later use is the fabs argument
+        return u + ca.fabs(x) * x - abs(a0) * a0 + c * e * e
+    return _scalar(rhs)
+
+
+@pytest.mark.parametrize("a0, c, ratio", [(0.15, 0.0, 0.99), (-0.2, 0.0, 0.99),
+                                          (0.1, -1.0, 0.75)])
+def test_damping_crossing_oracle_is_below_the_true_radius(a0: float, c: float,
+                                                          ratio: float) -> None:
+    system = _anti_damping(a0, c)
+    true = _true_radius(system)
+    res = taylor_radius(system, P1, K1, 2.0)
+    assert 0.0 < res["r"] <= true
+    assert res["r"] >= ratio * true        # and not far below it on these oracles
+
+
+def test_broken_variant_that_ignores_crossings_is_refuted(monkeypatch) -> None:
+    """Treating a damping argument as never changing sign (only the origin's branch) claims
+    more than the true radius; samples refute it."""
+    system = _anti_damping(0.1, -1.0)
+    true = _true_radius(system)
+    good = taylor_radius(system, P1, K1, 2.0)
+    assert good["r"] <= true
+    real = rt._sign_reach
+
+    def origin_branch_only(a0l, a0u, blo, bhi, s):  # noqa: ANN001,ANN202
+        reach, rho, natural = real(a0l, a0u, blo, bhi, s)
+        return reach & natural, rho, natural
+
+    monkeypatch.setattr(rt, "_sign_reach", origin_branch_only)
+    bad = taylor_radius(system, P1, K1, 2.0)
+    assert bad["r"] > true
+    assert not assumption2_sampled(system, P1, K1, bad["r"], n=2000, seed=0)["holds"]
+
+
+def test_time_varying_crossing_oracle() -> None:
+    """The argument's value at the origin, ``a0(t) = 0.1 sin t``, changes sign on the time
+    range (slabs with either sign and slabs where it vanishes)."""
+    def rhs(e, u, t):  # noqa: ANN001,ANN202
+        a0 = 0.1 * ca.sin(t)
+        x = e + a0
+        return u + ca.fabs(x) * x - ca.fabs(a0) * a0
+
+    system = _scalar(rhs, t_range=(0.0, 6.0))
+    res = taylor_radius(system, P1, K1, 2.0, max_evals=20000)
+    true = _true_radius(system)
+    assert 0.1 < res["r"] <= true
+    assert assumption2_sampled(system, P1, K1, res["r"], n=2000, seed=1)["holds"]
+
+
+def test_preconditions_make_the_level_inconclusive() -> None:
+    nested = _scalar(lambda e, u, t: u - ca.fabs(ca.fabs(e) - 0.1) * e)
+    res = taylor_radius(nested, P1, K1, 1.0)       # not shown C^1: refused before nesting
+    assert res["verdict"] == "inconclusive" and res["r"] is None
+    cut = _scalar(lambda e, u, t: u - 0.1 * ca.atan2(e, -1.0 + 0 * e) * e)
+    res = taylor_radius(cut, P1, K1, 1.0)
+    assert res["verdict"] == "inconclusive" and "atan2" in res["reason"]
+    def curved_rhs(e, u, t):  # noqa: ANN001,ANN202
+        x = e * e - 0.01           # F(0, 0) = 0 thanks to the constant below
+        return u - ca.fabs(x) * x - 1e-4
+    curved = _scalar(curved_rhs)
+    res = taylor_radius(curved, P1, K1, 1.0)
+    assert res["verdict"] == "inconclusive" and "affine" in res["reason"]
+
+
+def _design(name: str):  # noqa: ANN202
+    from stmpc_verify.problem import build
+    from stmpc_verify.scenario import load_scenario
+    from stmpc_verify.terminal.system import terminal_system
+
+    q = json.loads((ROOT / "certificates" / f"{name}.json").read_text())["quantities"]
+    system = terminal_system(build(load_scenario(name)), q["frame"])
+    return system, np.array(q["P"]), np.array(q["K"])
+
+
+def test_auv_design_no_sampled_violation_inside_the_proved_radius() -> None:
+    """On the Falcon design of paper-case1-reach (5 s of reference), the proved radius is
+    positive, deterministic for a leaf budget, and no sampled point of the ellipsoid of that
+    radius violates the condition."""
+    system, P, K = _design("paper-case1-reach")
+    system.t_range = (0.0, 5.0)
+    a = taylor_radius(system, P, K, 1.985, max_evals=20000, time_budget=600)
+    b = taylor_radius(system, P, K, 1.985, max_evals=20000, time_budget=600)
+    assert a["r"] == b["r"] > 0.0
+    assert a["limiting"] == b["limiting"]
+    smp = assumption2_sampled(system, P, K, a["r"], n=4000, seed=0)
+    assert smp["holds"]
+
+
+def test_sound_bound_selects_and_falls_back(monkeypatch) -> None:
+    """``terminal.sound_method``: ``taylor`` and ``ray`` run one bound; ``auto`` runs the
+    Taylor bound and the ray-wise one only where the Taylor bound is inconclusive."""
+    from stmpc_verify.terminal.region import sound_bound
+
+    smooth = _scalar(lambda e, u, t: u + e ** 2)
+    assert sound_bound(smooth, P1, K1, 1.0, 10.0, method="auto")["bound"] == "taylor"
+    assert sound_bound(smooth, P1, K1, 1.0, 10.0, method="ray")["bound"] == "ray"
+
+    def curved_rhs(e, u, t):  # noqa: ANN001,ANN202
+        x = e * e - 0.01
+        return u - ca.fabs(x) * x - 1e-4
+    curved = _scalar(curved_rhs)            # not affine in the fabs argument: Taylor refuses
+    assert sound_bound(curved, P1, K1, 1.0, 10.0, method="taylor")["verdict"] == "inconclusive"
+    auto = sound_bound(curved, P1, K1, 1.0, 10.0, method="auto")
+    assert auto["bound"] == "ray" and "affine" in auto["fallback"]
+    with pytest.raises(ValueError, match="sound method"):
+        sound_bound(smooth, P1, K1, 1.0, 10.0, method="interval")
+
+
+def test_scenario_rejects_an_unknown_sound_method() -> None:
+    from pydantic import ValidationError
+
+    from stmpc_verify.scenario import TerminalSpec
+
+    assert TerminalSpec(r=0.2, alpha=0.9).sound_method == "auto"
+    with pytest.raises(ValidationError, match="sound_method"):
+        TerminalSpec(r=0.2, alpha=0.9, sound_method="fast")
