@@ -239,6 +239,33 @@ def _jumps_at_crossing(ray_g: ca.Function, new_ins: tuple) -> list[ca.SX | None]
     return out
 
 
+def check_reference_solution(system: TerminalSystem) -> None:
+    """Raise :class:`PreconditionError` unless ``F(0, 0, t) = 0`` at 11 sampled times: the
+    reference solves the error system, so ``V_dot + E`` has zero value and gradient at
+    ``e = 0`` (docs/sound-region.md §3, §10.1)."""
+    ts = system.times(11)
+    f0 = np.abs(np.array(system.F.map(ts.size)(np.zeros((system.nx, ts.size)),
+                                                np.zeros((system.nu, ts.size)),
+                                                ts[None, :]))).max()
+    if not f0 <= 1e-8:
+        raise PreconditionError(f"F(0, 0, t) = {f0:.3g} != 0: the reference is not a solution "
+                                "of the error system")
+
+
+def face_leaves(nx: int, edges: np.ndarray, leaf: Any) -> list[tuple[int, Any]]:
+    """The initial cover of the branch and bounds (docs/sound-region.md §6, §10.5): each of the
+    ``2 nx`` faces of the cube ``[-1, 1]^nx`` (``(i, leaf)`` with ``i`` the fixed coordinate)
+    times each time slab between consecutive ``edges``; ``leaf(lo, hi, t0, t1, depth)``."""
+    out: list[tuple[int, Any]] = []
+    for i in range(nx):
+        for sg in (-1.0, 1.0):
+            lo, hi = -np.ones(nx), np.ones(nx)
+            lo[i] = hi[i] = sg
+            for j in range(edges.size - 1):
+                out.append((i, leaf(lo, hi, float(edges[j]), float(edges[j + 1]), 0)))
+    return out
+
+
 def hessian_near_zero(system: TerminalSystem, P: np.ndarray, K: np.ndarray) -> ca.Function:
     """``(e, t) -> hess_e g(e, t)``, enclosed near ``e = 0`` for the quadratic part (§3)."""
     e, t = ca.SX.sym("e", system.nx), ca.SX.sym("t")
@@ -722,13 +749,7 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
                                      "boxes and time slabs (docs/sound-region.md)"}
     try:
         out["c1"] = check_c1(system.closed_loop_terms)
-        ts = system.times(11)
-        f0 = np.abs(np.array(system.F.map(ts.size)(np.zeros((nx, ts.size)),
-                                                    np.zeros((system.nu, ts.size)),
-                                                    ts[None, :]))).max()
-        if not f0 <= 1e-8:      # h'(0) = 0 needs F(0, 0, t) = 0 (§3)
-            raise PreconditionError(f"F(0, 0, t) = {f0:.3g} != 0: the reference is not a solution "
-                             "of the error system")
+        check_reference_solution(system)
         enc = Enclosure(ray_function(system, P, K, W), backend)
         henc = Enclosure(hessian_near_zero(system, P, K), backend)
         tensor = _tensor_batch(Enclosure(third_tensor(system, P, K, W), backend), nx)
@@ -749,13 +770,7 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
         edges = np.linspace(t0, t1, slabs + 1)
         heap: list[tuple[float, int, int, _Leaf]] = []
         evals, uid = 0, 0
-        init: list[tuple[int, _Leaf]] = []
-        for i in range(nx):
-            for sg in (-1.0, 1.0):
-                lo, hi = -np.ones(nx), np.ones(nx)
-                lo[i] = hi[i] = sg
-                for j in range(slabs):
-                    init.append((i, _Leaf(lo, hi, float(edges[j]), float(edges[j + 1]), 0)))
+        init = face_leaves(nx, edges, _Leaf)
         for j in range(0, len(init), CHUNK):
             part = [lf for _, lf in init[j:j + CHUNK]]
             if time.perf_counter() - tic <= time_budget:

@@ -44,7 +44,14 @@ import casadi as ca
 import numpy as np
 
 from .. import interval
-from .region_sound import Enclosure, PreconditionError, _rebuild, check_c1
+from .region_sound import (
+    Enclosure,
+    PreconditionError,
+    _rebuild,
+    check_c1,
+    check_reference_solution,
+    face_leaves,
+)
 from .system import TerminalSystem
 
 #: Time slabs per second of reference at the start of the branch and bound.
@@ -701,23 +708,11 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
                                      "cube-face direction boxes and time slabs "
                                      "(docs/sound-region.md §10)"}
     try:
-        ts = system.times(11)
-        f0 = np.abs(np.array(system.F.map(ts.size)(np.zeros((nx, ts.size)),
-                                                    np.zeros((system.nu, ts.size)),
-                                                    ts[None, :]))).max()
-        if not f0 <= 1e-8:
-            raise PreconditionError(f"F(0, 0, t) = {f0:.3g} != 0: the reference is not a solution "
-                                    "of the error system")
+        check_reference_solution(system)
         progs = branch_programs(system, P, K, W)
         sl = _Slabs(progs, nx, np.array(TIERS) * float(r_target))
         edges = np.linspace(t0, t1, slabs + 1)
-        init: list[tuple[int, _Leaf]] = []
-        for i in range(nx):
-            for sg in (-1.0, 1.0):
-                lo, hi = -np.ones(nx), np.ones(nx)
-                lo[i] = hi[i] = sg
-                for j in range(slabs):
-                    init.append((i, _Leaf(lo, hi, float(edges[j]), float(edges[j + 1]), 0)))
+        init = face_leaves(nx, edges, _Leaf)
         _leaf_radii(sl, [lf for _, lf in init], r_target)
         evals = len(init)
         heap = [(lf.r, k, i, lf) for k, (i, lf) in enumerate(init)]
