@@ -266,6 +266,39 @@ def face_leaves(nx: int, edges: np.ndarray, leaf: Any) -> list[tuple[int, Any]]:
     return out
 
 
+def refine(heap: list, uid: int, r_target: float, batch: int, splittable: Any, split: Any,
+           evaluate: Any, evals: int, max_evals: int, time_budget: float, tic: float
+           ) -> tuple[int, int, str | None]:
+    """The refinement loop of both branch and bounds (docs/sound-region.md §6, §10.5).
+
+    ``heap`` holds ``(r, uid, face, leaf)``; while the smallest ``r`` is below ``r_target``,
+    up to ``batch`` leaves below it that ``splittable(leaf, face)`` are split by
+    ``split(leaf, face)`` into two children, which ``evaluate(children)`` gives their ``r``.
+    Returns the leaf evaluations, the rounds and why it stopped (``None``: target proved).
+    """
+    rounds = 0
+    while heap[0][0] < r_target:
+        if evals >= max_evals or time.perf_counter() - tic > time_budget:
+            return evals, rounds, (f"budget: {evals} leaf evaluations, "
+                                   f"{time.perf_counter() - tic:.1f} s")
+        if not splittable(heap[0][3], heap[0][2]):
+            return evals, rounds, "the limiting leaf cannot be split further"
+        popped, kept = [], []
+        while heap and heap[0][0] < r_target and len(popped) < batch:
+            item = heapq.heappop(heap)
+            (popped if splittable(item[3], item[2]) else kept).append(item)
+        for item in kept:
+            heapq.heappush(heap, item)
+        children = [(i, c) for _, _, i, lf in popped for c in split(lf, i)]
+        evaluate([c for _, c in children])
+        evals += len(children)
+        rounds += 1
+        for i, child in children:
+            heapq.heappush(heap, (child.r, uid, i, child))
+            uid += 1
+    return evals, rounds, None
+
+
 def hessian_near_zero(system: TerminalSystem, P: np.ndarray, K: np.ndarray) -> ca.Function:
     """``(e, t) -> hess_e g(e, t)``, enclosed near ``e = 0`` for the quadratic part (§3)."""
     e, t = ca.SX.sym("e", system.nx), ca.SX.sym("t")
@@ -783,29 +816,14 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
             heapq.heappush(heap, (leaf.r, uid, i, leaf))
             uid += 1
         t_scale = max((t1 - t0) / slabs, 1e-12) / 2.0
-        rounds = 0
-        while heap[0][0] < r_target:
-            if evals >= max_evals or time.perf_counter() - tic > time_budget:
-                out["stopped"] = (f"budget: {evals} leaf evaluations, "
-                                  f"{time.perf_counter() - tic:.1f} s")
-                break
-            if heap[0][3].depth >= MAX_DEPTH or not _splittable(heap[0][3], heap[0][2]):
-                out["stopped"] = "the limiting leaf cannot be split further"
-                break
-            popped, kept = [], []
-            while heap and heap[0][0] < r_target and len(popped) < batch:
-                item = heapq.heappop(heap)
-                ok = item[3].depth < MAX_DEPTH and _splittable(item[3], item[2])
-                (popped if ok else kept).append(item)
-            for item in kept:
-                heapq.heappush(heap, item)
-            children = [(i, c) for _, _, i, lf in popped for c in _split(lf, i, t_scale, enc.f)]
-            _evaluate_chunks(enc, lam_of, [c for _, c in children], r_target, tensor)
-            evals += len(children)
-            rounds += 1
-            for i, child in children:
-                heapq.heappush(heap, (child.r, uid, i, child))
-                uid += 1
+        evals, rounds, stopped = refine(
+            heap, uid, r_target, batch,
+            lambda lf, i: lf.depth < MAX_DEPTH and _splittable(lf, i),
+            lambda lf, i: _split(lf, i, t_scale, enc.f),
+            lambda leaves: _evaluate_chunks(enc, lam_of, leaves, r_target, tensor),
+            evals, max_evals, time_budget, tic)
+        if stopped is not None:
+            out["stopped"] = stopped
     except (interval.UnsupportedOperationError, interval.IntervalDomainError,
             PreconditionError) as exc:
         out.update(verdict="inconclusive", r=None, holds=False,

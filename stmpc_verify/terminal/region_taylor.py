@@ -51,6 +51,7 @@ from .region_sound import (
     check_c1,
     check_reference_solution,
     face_leaves,
+    refine,
 )
 from .system import TerminalSystem
 
@@ -718,27 +719,10 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
         heap = [(lf.r, k, i, lf) for k, (i, lf) in enumerate(init)]
         heapq.heapify(heap)
         uid = len(heap)
-        out["stopped"] = "target proved"
-        while heap[0][0] < r_target:
-            if evals >= max_evals or time.perf_counter() - tic > time_budget:
-                out["stopped"] = (f"budget: {evals} leaf evaluations, "
-                                  f"{time.perf_counter() - tic:.1f} s")
-                break
-            if not _splittable(heap[0][3], heap[0][2]):
-                out["stopped"] = "the limiting leaf cannot be split further"
-                break
-            popped, kept = [], []
-            while heap and heap[0][0] < r_target and len(popped) < batch:
-                item = heapq.heappop(heap)
-                (popped if _splittable(item[3], item[2]) else kept).append(item)
-            for item in kept:
-                heapq.heappush(heap, item)
-            children = [(i, c) for _, _, i, lf in popped for c in _split(lf, i)]
-            _leaf_radii(sl, [c for _, c in children], r_target)
-            evals += len(children)
-            for i, c in children:
-                heapq.heappush(heap, (c.r, uid, i, c))
-                uid += 1
+        evals, _, stopped = refine(heap, uid, r_target, batch, _splittable, _split,
+                                   lambda leaves: _leaf_radii(sl, leaves, r_target),
+                                   evals, max_evals, time_budget, tic)
+        out["stopped"] = stopped or "target proved"
     except (interval.UnsupportedOperationError, interval.IntervalDomainError,
             PreconditionError) as exc:
         out.update(verdict="inconclusive", r=None, holds=False,
