@@ -418,29 +418,31 @@ def _sign_split(f: ca.Function, leaf: _Leaf, fixed: int) -> tuple[int, float] | 
     return out
 
 
+def cut_leaf(leaf: Any, j: int | None, at: float | None = None) -> tuple[Any, Any]:
+    """The two children of a leaf (either bound's leaf class: ``(lo, hi, t0, t1, depth)``):
+    its time slab halved (``j = None``) or its direction coordinate ``j`` cut at ``at``
+    (default: the middle)."""
+    cls, d = type(leaf), leaf.depth + 1
+    if j is None:
+        tm = 0.5 * (leaf.t0 + leaf.t1)
+        return cls(leaf.lo, leaf.hi, leaf.t0, tm, d), cls(leaf.lo, leaf.hi, tm, leaf.t1, d)
+    m = 0.5 * (leaf.lo[j] + leaf.hi[j]) if at is None else at
+    hi1, lo2 = leaf.hi.copy(), leaf.lo.copy()
+    hi1[j], lo2[j] = m, m
+    return cls(leaf.lo, hi1, leaf.t0, leaf.t1, d), cls(lo2, leaf.hi, leaf.t0, leaf.t1, d)
+
+
 def _split(leaf: _Leaf, fixed: int, t_scale: float,
            f: ca.Function | None = None) -> tuple[_Leaf, _Leaf]:
     """Halve the widest of the free ``c`` coordinates and the (scaled) time slab, or, when a
     damping slope's sign is not fixed on the leaf, cut where it changes sign (§6)."""
     cut = _sign_split(f, leaf, fixed) if f is not None and leaf.hint is not None else None
     if cut is not None:
-        j, m = cut
-        hi1, lo2 = leaf.hi.copy(), leaf.lo.copy()
-        hi1[j], lo2[j] = m, m
-        return (_Leaf(leaf.lo, hi1, leaf.t0, leaf.t1, leaf.depth + 1),
-                _Leaf(lo2, leaf.hi, leaf.t0, leaf.t1, leaf.depth + 1))
+        return cut_leaf(leaf, *cut)
     w = leaf.hi - leaf.lo
     w[fixed] = -1.0
     j = int(np.argmax(w))
-    if (leaf.t1 - leaf.t0) / t_scale > w[j]:
-        m = 0.5 * (leaf.t0 + leaf.t1)
-        return (_Leaf(leaf.lo, leaf.hi, leaf.t0, m, leaf.depth + 1),
-                _Leaf(leaf.lo, leaf.hi, m, leaf.t1, leaf.depth + 1))
-    m = 0.5 * (leaf.lo[j] + leaf.hi[j])
-    hi1, lo2 = leaf.hi.copy(), leaf.lo.copy()
-    hi1[j], lo2[j] = m, m
-    return (_Leaf(leaf.lo, hi1, leaf.t0, leaf.t1, leaf.depth + 1),
-            _Leaf(lo2, leaf.hi, leaf.t0, leaf.t1, leaf.depth + 1))
+    return cut_leaf(leaf, None if (leaf.t1 - leaf.t0) / t_scale > w[j] else j)
 
 
 class Enclosure:

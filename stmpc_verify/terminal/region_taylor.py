@@ -50,6 +50,7 @@ from .region_sound import (
     _rebuild,
     check_c1,
     check_reference_solution,
+    cut_leaf,
     face_leaves,
     refine,
 )
@@ -654,15 +655,7 @@ def _split(leaf: _Leaf, fixed: int) -> tuple[_Leaf, _Leaf]:
     w = leaf.hi - leaf.lo
     w[fixed] = -1.0
     j = int(np.argmax(w))
-    if (leaf.split_time and leaf.t1 > leaf.t0) or w[j] <= 0.0:
-        tm = 0.5 * (leaf.t0 + leaf.t1)
-        return (_Leaf(leaf.lo, leaf.hi, leaf.t0, tm, leaf.depth + 1),
-                _Leaf(leaf.lo, leaf.hi, tm, leaf.t1, leaf.depth + 1))
-    mid = 0.5 * (leaf.lo[j] + leaf.hi[j])
-    hi1, lo2 = leaf.hi.copy(), leaf.lo.copy()
-    hi1[j], lo2[j] = mid, mid
-    return (_Leaf(leaf.lo, hi1, leaf.t0, leaf.t1, leaf.depth + 1),
-            _Leaf(lo2, leaf.hi, leaf.t0, leaf.t1, leaf.depth + 1))
+    return cut_leaf(leaf, None if (leaf.split_time and leaf.t1 > leaf.t0) or w[j] <= 0.0 else j)
 
 
 def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target: float, *,
