@@ -83,7 +83,7 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
                                                    "seed", "statuses")}
                                      for k, v in reg.worst.items()}}
     snd = ev.get("sound") or {}
-    if "leaves" in snd or "reason" in snd:   # the ray-wise bound ran (docs/sound-region.md §6)
+    if "leaves" in snd or "reason" in snd:   # a branch and bound ran (docs/sound-region.md §6, §10)
         out["sound_ray"] = {k: snd.get(k) for k in SOUND_RECORD_KEYS}
     smp = ev.get("sampled")
     if smp is not None:

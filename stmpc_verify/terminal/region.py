@@ -508,12 +508,6 @@ class RegionResult:
         return out
 
 
-def _ray_sound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
-               budget: float, max_evals: int = 10_000_000, method: str = "auto"
-               ) -> dict[str, Any]:
-    return sound_bound(system, P, K, r, budget, max_evals, method)
-
-
 def _jsonable(obj: Any) -> Any:
     return to_jsonable(obj)
 
@@ -650,7 +644,7 @@ def terminal_region(problem: Problem | TerminalSystem, P: np.ndarray, K: np.ndar
                 break
             r_try *= SOUND_SHRINK
         r_cap = min(float(r_u), float(rs.get("worst-case-search") or r_s))
-        ray = (_ray_sound(system, P, K, r_cap, _budget(tsp), _evals(tsp), _method(tsp))
+        ray = (sound_bound(system, P, K, r_cap, _budget(tsp), _evals(tsp), _method(tsp))
                if r_cap > 0 and _ray_on(tsp) else None)
         if ray is not None and ray.get("r") and ray["r"] > (rs["sound"] or 0.0):
             rs["sound"] = float(ray["r"])

@@ -194,7 +194,7 @@ def _sym_tensor(L: np.ndarray, U: np.ndarray, order: int) -> tuple[np.ndarray, n
             perm = [0, *p]
             hl, hh = np.minimum(hl, L.transpose(perm)), np.maximum(hh, U.transpose(perm))
         lo, hi = np.where(bad, hl, lo), np.where(bad, hh, hi)
-    return 0.5 * (lo + hi), np.nextafter(0.5 * (hi - lo), np.inf)
+    return _cr(lo, hi)
 
 
 class _Slabs:
@@ -264,7 +264,7 @@ class _Slabs:
         # direction-free cap of the quadratic part: lambda_max(Hc / 2) + ||Hr / 2||_2 (Weyl)
         lam_r = 0.5 * np.linalg.norm(Hr, 2, axis=(1, 2))
         lam = np.linalg.eigvalsh(0.5 * Hc)[:, -1] + lam_r
-        lam = np.nextafter(lam + PAD * np.abs(lam), np.inf)
+        lam = _up(lam)
         tmax = (np.abs(Tc) + Tr).reshape(rows.size, -1).max(axis=1)
         # direction-free cap of the cubic part: |T[d, d, d]| <= ||T||_F (Cauchy-Schwarz)
         tfro = np.nextafter(np.sqrt(((np.abs(Tc) + Tr) ** 2).reshape(rows.size, -1).sum(axis=1)),
@@ -276,15 +276,15 @@ class _Slabs:
         new["D"] = np.stack([quartic_bound(self.quartic, T0, T1, S, mm) for S in self.S],
                             axis=1)
         if m:      # Hessian of the slopes G_w on the cube of each tier (§10.3)
-            hw = []
+            hess = []
             for S in self.S:
                 o, _, fail = self.kink([np.full((nb, n), -S), T0], [np.full((nb, n), S), T1])
                 L, U = o[4][0].reshape(nb, m, n, n), o[4][1].reshape(nb, m, n, n)
                 L = np.where(fail[:, None, None, None], -np.inf, L)
                 U = np.where(fail[:, None, None, None], np.inf, U)
-                hw.append(_sym_tensor(L.reshape(nb * m, n, n), U.reshape(nb * m, n, n), 2))
-            new["Hwc"] = np.stack([c.reshape(nb, m, n, n) for c, _ in hw], axis=1)
-            new["Hwr"] = np.stack([r.reshape(nb, m, n, n) for _, r in hw], axis=1)
+                hess.append(_sym_tensor(L.reshape(nb * m, n, n), U.reshape(nb * m, n, n), 2))
+            new["Hwc"] = np.stack([c.reshape(nb, m, n, n) for c, _ in hess], axis=1)
+            new["Hwr"] = np.stack([r.reshape(nb, m, n, n) for _, r in hess], axis=1)
         base = len(self.index)
         for b, key in enumerate(miss):
             self.index[key] = base + b
@@ -318,7 +318,6 @@ def _cr(L: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * (L + U), np.nextafter(0.5 * (U - L), np.inf)
 
 
-
 def _face_ranges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
     """Centre, half-width, ``max |c_i|`` and the range of ``|c|^2`` of direction boxes."""
     m = 0.5 * (lo + hi)
@@ -333,8 +332,8 @@ def _face_ranges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
 def _quad_up(Hc: np.ndarray, Hr: np.ndarray, m: np.ndarray, w: np.ndarray,
              cab: np.ndarray) -> tuple[np.ndarray, ...]:
     """Upper bound of ``c^T H c / 2`` over boxes ``m +- w``, ``H`` in ``Hc +- Hr`` (§10.2),
-    and its parts due to the box width and to the slab (``Hr``), which decide how a leaf is
-    split (§10.5)."""
+    its parts due to the box width and to the slab (``Hr``), which decide how a leaf is
+    split (§10.5), and ``H m`` (reused by :func:`_joint_pre`)."""
     Hm = np.einsum("bij,bj->bi", Hc, m)
     centre = np.einsum("bi,bi->b", m, Hm)
     absH = np.abs(Hc)
@@ -343,13 +342,14 @@ def _quad_up(Hc: np.ndarray, Hr: np.ndarray, m: np.ndarray, w: np.ndarray,
     wide = (2.0 * np.einsum("bi,bi->b", np.abs(Hm), w) + off
             + np.einsum("bi,bi->b", np.maximum(diag, 0.0), w * w))
     slab = np.einsum("bi,bij,bj->b", cab, Hr, cab)
-    return 0.5 * (centre + wide + slab), 0.5 * wide, 0.5 * slab
+    return 0.5 * (centre + wide + slab), 0.5 * wide, 0.5 * slab, Hm
 
 
 def _cubic_up(Tc: np.ndarray, Tr: np.ndarray, m: np.ndarray, w: np.ndarray,
-              cab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+              cab: np.ndarray) -> tuple[np.ndarray, ...]:
     """Upper bound of ``T[c, c, c]`` over boxes ``m +- w``, ``T`` in ``Tc +- Tr`` (§10.2), as
-    :func:`_quad_up`."""
+    :func:`_quad_up`; the last item holds ``T[m]``, ``T[m, m]``, ``T[m, m, m]``,
+    ``|T|[w, w, w]`` and ``Tr[|c|, |c|, |c|]`` for :func:`_joint_pre`."""
 
     def form(T: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         Tx = np.einsum("bijk,bk->bij", T, x)
@@ -362,7 +362,7 @@ def _cubic_up(Tc: np.ndarray, Tr: np.ndarray, m: np.ndarray, w: np.ndarray,
     _, _, rrr = form(Tr, cab)
     wide = (3.0 * np.einsum("bi,bi->b", np.abs(Tmm), w)
             + 3.0 * np.einsum("bi,bij,bj->b", w, np.abs(Tm), w) + www)
-    return Tmmm + wide + rrr, wide, rrr
+    return Tmmm + wide + rrr, wide, rrr, (Tm, Tmm, Tmmm, www, rrr)
 
 
 def _lin_range(bc: np.ndarray, br: np.ndarray, m: np.ndarray, w: np.ndarray,
@@ -376,8 +376,7 @@ def _lin_range(bc: np.ndarray, br: np.ndarray, m: np.ndarray, w: np.ndarray,
     with np.errstate(divide="ignore", invalid="ignore"):
         up = np.where(hi >= 0.0, hi / nmin, hi / nmax)
         dn = np.where(lo <= 0.0, lo / nmin, lo / nmax)
-    return (np.nextafter(dn - PAD * np.abs(dn), -np.inf),
-            np.nextafter(up + PAD * np.abs(up), np.inf))
+    return _down(dn), _up(up)
 
 
 def _sign_reach(a0l: np.ndarray, a0u: np.ndarray, blo: np.ndarray, bhi: np.ndarray,
@@ -442,8 +441,8 @@ def _leaf_radii(slabs: _Slabs, leaves: list[_Leaf], r_target: float) -> None:
             continue
         sj = si[rows]
         mr, wr, cr, c2lo, c2hi = m[rows], w[rows], cab[rows], c2min[rows], c2max[rows]
-        N, Nw, Nt = _quad_up(X["Hc"][sj, j], X["Hr"][sj, j], mr, wr, cr)
-        Cn, Cw, Ct = _cubic_up(X["Tc"][sj, j], X["Tr"][sj, j], mr, wr, cr)
+        N, Nw, Nt, Hm = _quad_up(X["Hc"][sj, j], X["Hr"][sj, j], mr, wr, cr)
+        Cn, Cw, Ct, tparts = _cubic_up(X["Tc"][sj, j], X["Tr"][sj, j], mr, wr, cr)
         Qb = np.where(N >= 0.0, N / c2lo, N / c2hi)
         lam = X["lam"][sj, j]
         Q = np.minimum(Qb, lam)
@@ -461,7 +460,7 @@ def _leaf_radii(slabs: _Slabs, leaves: list[_Leaf], r_target: float) -> None:
         w_part[rows] = np.maximum(w_part[rows], Nw / c2lo + HINT_RADIUS * Cw / (6.0 * c2lo ** 1.5))
         cap_r = np.where(X["tfail"][sj, j], 0.0, cap[rows])
         pre = _joint_pre(X["Hc"][sj, j], X["Hr"][sj, j], X["Tc"][sj, j], X["Tr"][sj, j], mr, wr,
-                         cr, c2lo, c2hi, N)
+                         cr, c2lo, c2hi, N, Hm, tparts)
         pre["c0"] = pre["c0"] + pen[rows] * c2hi ** 1.5
         QC[j, 0, rows], QC[j, 1, rows] = Q + PAD * scale, C + PAD * scale
         pats.append((j, rows, Q + pen[rows] + PAD * scale, C + PAD * scale, rho_lo[rows], cap_r,
@@ -471,8 +470,8 @@ def _leaf_radii(slabs: _Slabs, leaves: list[_Leaf], r_target: float) -> None:
         hq.append([])
         for k in range(mk):
             Hwc, Hwr = X["Hwc"][si, i, k], X["Hwr"][si, i, k]
-            qa, _, _ = _quad_up(Hwc, Hwr, m, w, cab)
-            qb, _, _ = _quad_up(-Hwc, Hwr, m, w, cab)
+            qa = _quad_up(Hwc, Hwr, m, w, cab)[0]
+            qb = _quad_up(-Hwc, Hwr, m, w, cab)[0]
             hq[i].append(np.maximum(np.maximum(qa, qb), 0.0) / c2min)
     r_best = np.zeros(nb)
     for i, S in enumerate(S_all):
@@ -546,10 +545,17 @@ def _corrected_radius(slabs: _Slabs, j: int, i: int, rows: np.ndarray, si: np.nd
                 v = v + np.where(wrong, np.where(np.isnan(c), np.inf, c), 0.0) * (1.0 + PAD)
         return v
 
-    lo = rho_lo.copy()
-    ok_lo = ok & (F(np.maximum(lo, 1e-300)) < 0.0)
-    hi = np.full(n_r, S)
+    ok_lo = ok & (F(np.maximum(rho_lo, 1e-300)) < 0.0)
+    return np.where(ok_lo, _bisect_up(F, rho_lo, ok_lo, S, steps), 0.0)
+
+
+def _bisect_up(F: Any, lo: np.ndarray, ok_lo: np.ndarray, S: float, steps: int) -> np.ndarray:
+    """Per leaf, the largest ``r <= S`` (bisection, ``steps`` halvings) with ``F(r) < 0``,
+    for ``F`` non-decreasing on ``[lo, S]`` and negative at ``lo`` where ``ok_lo``: ``S`` where
+    ``F(S) < 0``, else the last ``r`` found negative (``lo`` where not ``ok_lo``)."""
+    hi = np.full(lo.size, S)
     ok_hi = F(hi) < 0.0
+    lo = lo.copy()
     live = ok_lo & ~ok_hi
     for _ in range(steps):
         if not live.any():
@@ -558,27 +564,25 @@ def _corrected_radius(slabs: _Slabs, j: int, i: int, rows: np.ndarray, si: np.nd
         good = F(mid) < 0.0
         lo = np.where(live & good, mid, lo)
         hi = np.where(live & ~good, mid, hi)
-    return np.where(ok_lo & ok_hi, S, np.where(ok_lo, lo, 0.0))
+    return np.where(ok_lo & ok_hi, S, lo)
 
 
 def _joint_pre(Hc: np.ndarray, Hr: np.ndarray, Tc: np.ndarray, Tr: np.ndarray, m: np.ndarray,
                w: np.ndarray, cab: np.ndarray, c2min: np.ndarray, c2max: np.ndarray,
-               N_up: np.ndarray) -> dict[str, np.ndarray]:
+               N_up: np.ndarray, Hm: np.ndarray, tparts: tuple) -> dict[str, np.ndarray]:
     """The parts of the joint bound (docs/sound-region.md §10.2) that do not depend on
     ``rho``: the expansion of ``P(c) = |c|_min c^T M c + rho T[c, c, c] / 6`` (``M = H / 2``)
-    about the box centre."""
+    about the box centre, from the contractions ``Hm``, ``tparts`` of :func:`_quad_up` and
+    :func:`_cubic_up`."""
     M = 0.5 * Hc
     nmin, nmax = np.sqrt(c2min), np.sqrt(c2max)
-    Mm = np.einsum("bij,bj->bi", M, m)
-    Tm = np.einsum("bijk,bk->bij", Tc, m)
-    Tmm = np.einsum("bij,bj->bi", Tm, m)
-    www = np.einsum("bij,bj->bi", np.einsum("bijk,bk->bij", np.abs(Tc), w), w)
-    rT = np.einsum("bij,bj->bi", np.einsum("bijk,bk->bij", Tr, cab), cab)
+    Mm = 0.5 * Hm
+    Tm, Tmm, Tmmm, www, rrr = tparts
     return {"nmin": nmin, "nmax": nmax, "w": w,
-            "P0a": nmin * np.einsum("bi,bi->b", m, Mm), "P0b": np.einsum("bi,bi->b", Tmm, m) / 6.0,
+            "P0a": nmin * np.einsum("bi,bi->b", m, Mm), "P0b": Tmmm / 6.0,
             "ga": 2.0 * nmin[:, None] * Mm, "gb": 0.5 * Tmm,
             "Ha": 2.0 * nmin[:, None, None] * M, "Hb": Tm,
-            "c3": np.einsum("bi,bi->b", www, w) / 6.0 + np.einsum("bi,bi->b", rT, cab) / 6.0,
+            "c3": www / 6.0 + rrr / 6.0,
             "c0": nmin * 0.5 * np.einsum("bi,bij,bj->b", cab, Hr, cab)
             + (nmax - nmin) * np.maximum(N_up, 0.0),
             "scale": nmin * np.abs(Mm).sum(axis=1) * np.abs(m).sum(axis=1)
@@ -603,19 +607,10 @@ def _joint_radius(pre: dict[str, np.ndarray], rho_lo: np.ndarray, D: np.ndarray,
     """Largest ``r <= S`` (bisection) with the joint bound negative at ``rho_lo`` and ``r``
     (the bound is convex in ``rho``, so it is negative on ``[rho_lo, r]``); ``rho_lo`` when it
     is not negative at ``rho_lo``."""
-    ok_lo = _joint_bound(pre, rho_lo, D) < 0.0
-    hi = np.full(rho_lo.size, S)
-    ok_hi = _joint_bound(pre, hi, D) < 0.0
-    lo = rho_lo.copy()
-    live = ok_lo & ~ok_hi
-    for _ in range(steps):
-        if not live.any():
-            break
-        mid = 0.5 * (lo + hi)
-        ok = _joint_bound(pre, mid, D) < 0.0
-        lo = np.where(live & ok, mid, lo)
-        hi = np.where(live & ~ok, mid, hi)
-    return np.where(ok_lo & ok_hi, S, np.where(ok_lo, lo, rho_lo))
+    def F(r: np.ndarray) -> np.ndarray:
+        return _joint_bound(pre, r, D)
+
+    return _bisect_up(F, rho_lo, F(rho_lo) < 0.0, S, steps)
 
 
 def _root(Q: np.ndarray, C: np.ndarray, D: np.ndarray, rho_lo: np.ndarray, S: float
@@ -631,7 +626,6 @@ def _root(Q: np.ndarray, C: np.ndarray, D: np.ndarray, rho_lo: np.ndarray, S: fl
                           np.where(b > 0.0, -Q / b, np.inf))
     r = np.where(p_lo < 0.0, np.maximum(np.minimum(r_quad * (1.0 - 1e-12), S), rho_lo), rho_lo)
     return np.where(np.isnan(r), 0.0, r)
-
 
 
 class _Leaf:
