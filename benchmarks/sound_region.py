@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/sound_region.py [SCENARIO ...] [--seconds 90] [--json OUT]
+    python benchmarks/sound_region.py paper-case1-reach --evals 2000000 --bounds taylor
 
 For each design (default: ``paper-case1-reach``, ``paper-case2-reach``), with ``P``, ``K`` and
 the frame of the shipped certificate ``certificates/SCENARIO.json`` and the worst-case-search
@@ -11,7 +12,9 @@ docs/sound-region.md (``sound_radius``, §2-§6; ``taylor_radius``, §10) for th
 budget, one after the other in one process, and prints the proved radius, the leaf
 evaluations, the ratio of the target to the proved radius and why each stopped. Read the
 radii as "proved within this budget on this machine": both searches are anytime, and a
-longer budget never proves less.
+longer budget never proves less. With ``--evals N`` the budget is ``N`` leaf evaluations
+instead (deterministic: the same radius on every machine; the seconds column is then the
+machine's time for them), as a scenario's ``terminal.sound_evals`` sets it.
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="*", default=list(DESIGNS))
     ap.add_argument("--seconds", type=float, default=90.0)
+    ap.add_argument("--evals", type=int, default=None,
+                    help="leaf evaluations per bound instead of --seconds (deterministic)")
+    ap.add_argument("--bounds", default="ray,taylor", help="comma list of ray, taylor")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -44,14 +50,21 @@ def main() -> None:
         P, K = np.array(q["P"]), np.array(q["K"])
         target = float(q["region"]["r_by_level"]["worst-case-search"])
         system = terminal_system(build(load_scenario(name)), q["frame"])
-        for label, fn in (("ray (§2-§6)", sound_radius), ("taylor (§10)", taylor_radius)):
-            res = fn(system, P, K, target, time_budget=args.seconds)
+        for key, label, fn in (("ray", "ray (§2-§6)", sound_radius),
+                               ("taylor", "taylor (§10)", taylor_radius)):
+            if key not in args.bounds.split(","):
+                continue
+            if args.evals is None:
+                res = fn(system, P, K, target, time_budget=args.seconds)
+            else:
+                res = fn(system, P, K, target, time_budget=1e9, max_evals=args.evals)
             r = res.get("r")
             rows.append({"design": name, "bound": label, "target": target, "r": r,
                          "evals": res.get("evals"), "time": res.get("time"),
                          "stopped": res.get("stopped") or res.get("reason")})
+    budget = f"{args.seconds:g} s" if args.evals is None else f"{args.evals} leaf evaluations"
     print(f"| design | bound | r_wc | proved r | r_wc / r | leaf evaluations | seconds |"
-          f"  (budget {args.seconds:g} s each)")
+          f"  (budget {budget} each)")
     print("|---|---|---|---|---|---|---|")
     for x in rows:
         ratio = "-" if not x["r"] else f"{x['target'] / x['r']:.1f}"

@@ -19,9 +19,10 @@ leaf that limits the radius, as in docs/sound-region.md §6.
 
 Unlike the ray-wise bound of :mod:`.region_sound`, no interval enclosure over a box of
 directions is taken of a derivative program: the direction dependence is that of explicit
-quadratic and cubic forms, bounded on the box by exact expansions about its centre, so the
-over-estimation shrinks with the square of the box width and a leaf costs a few
-microseconds.
+quadratic and cubic forms, bounded on the box by exact expansions about its centre (the
+linear and quadratic terms together, by a separable weighted-Gershgorin bound), so the
+over-estimation shrinks with the square of the box width and a leaf costs about 100-200
+microseconds of batched numpy.
 
 Preconditions, checked (else ``inconclusive``): ``g`` is ``C^1`` (:func:`.region_sound.check_c1`),
 ``F(0, 0, t) = 0``, every ``fabs`` argument that depends on ``z`` is affine in ``z``, ``V_dot +
@@ -69,6 +70,9 @@ PAD = 1e-9
 #: Radius at which the split rule weighs the cubic part (§10.5); a constant, so that the
 #: tree of leaves does not depend on the target radius.
 HINT_RADIUS = 1.0
+#: Halvings of the bisections for the joint and corrected radii (§10.2, §10.3): a leaf's
+#: radius is then at most ``S / 2^16`` below the largest its bound proves.
+BISECT_STEPS = 16
 #: Largest number of damping arguments that vanish at the origin (2^m branch patterns).
 MAX_ZERO_ARGS = 6
 
@@ -329,19 +333,31 @@ def _face_ranges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
     return m, w, cab, c2min, c2max
 
 
+def _box_quad_max(g: np.ndarray, H: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Upper bound of ``max g.delta + delta^T H delta / 2`` over ``|delta_i| <= w_i``, per
+    batch row (docs/sound-region.md §10.2, "separable box bound"): ``H`` is dominated by the
+    diagonal ``Lam_i = H_ii + sum_(j != i) |H_ij| w_j / w_i`` (weighted Gershgorin), and the
+    separable bound ``sum_i max_|x| <= w_i (g_i x + Lam_i x^2 / 2)`` is maximised in closed
+    form. Never above ``|g|.w + (sum_(i != j) |H_ij| w_i w_j + sum_i (H_ii)_+ w_i^2) / 2``;
+    convex and non-decreasing in ``(g, H_ii, |H_ij|)``."""
+    diag = np.einsum("bii->bi", H)
+    # s_i = Lam_i w_i; where w_i = 0 the coordinate adds nothing (s_i >= 0, value 0)
+    s = np.einsum("bij,bj->bi", np.abs(H), w) + (diag - np.abs(diag)) * w
+    ag = np.abs(g)
+    inner = ag < -s            # Lam_i < 0 and the maximum of that coordinate is interior
+    den = np.where(inner, -2.0 * s, 1.0)
+    return np.where(inner, ag * ag * w / den, w * (ag + 0.5 * s)).sum(axis=1)
+
+
 def _quad_up(Hc: np.ndarray, Hr: np.ndarray, m: np.ndarray, w: np.ndarray,
              cab: np.ndarray) -> tuple[np.ndarray, ...]:
     """Upper bound of ``c^T H c / 2`` over boxes ``m +- w``, ``H`` in ``Hc +- Hr`` (§10.2),
     its parts due to the box width and to the slab (``Hr``), which decide how a leaf is
     split (§10.5), and ``H m`` (reused by :func:`_joint_pre`)."""
-    Hm = np.einsum("bij,bj->bi", Hc, m)
+    Hm = np.matmul(Hc, m[..., None])[..., 0]
     centre = np.einsum("bi,bi->b", m, Hm)
-    absH = np.abs(Hc)
-    diag = np.einsum("bii->bi", Hc)
-    off = np.einsum("bi,bij,bj->b", w, absH, w) - np.einsum("bi,bi->b", np.abs(diag), w * w)
-    wide = (2.0 * np.einsum("bi,bi->b", np.abs(Hm), w) + off
-            + np.einsum("bi,bi->b", np.maximum(diag, 0.0), w * w))
-    slab = np.einsum("bi,bij,bj->b", cab, Hr, cab)
+    wide = 2.0 * _box_quad_max(Hm, Hc, w)
+    slab = np.einsum("bi,bi->b", cab, np.matmul(Hr, cab[..., None])[..., 0])
     return 0.5 * (centre + wide + slab), 0.5 * wide, 0.5 * slab, Hm
 
 
@@ -360,8 +376,7 @@ def _cubic_up(Tc: np.ndarray, Tr: np.ndarray, m: np.ndarray, w: np.ndarray,
     absT = np.abs(Tc)
     _, _, www = form(absT, w)
     _, _, rrr = form(Tr, cab)
-    wide = (3.0 * np.einsum("bi,bi->b", np.abs(Tmm), w)
-            + 3.0 * np.einsum("bi,bij,bj->b", w, np.abs(Tm), w) + www)
+    wide = _box_quad_max(3.0 * Tmm, 6.0 * Tm, w) + www
     return Tmmm + wide + rrr, wide, rrr, (Tm, Tmm, Tmmm, www, rrr)
 
 
@@ -419,6 +434,7 @@ def _leaf_radii(slabs: _Slabs, leaves: list[_Leaf], r_target: float) -> None:
         G0 = X["G0"][si]
         sign_info = {s: _sign_reach(X["a0l"][si], X["a0u"][si], blo, bhi, s) for s in (-1.0, 1.0)}
     pats = []
+    joints: dict[int, tuple[np.ndarray, dict[str, np.ndarray]]] = {}   # natural branches
     npat = len(slabs.patterns) if mk else 1
     QC = np.full((npat, 2, nb), np.inf)           # separate bounds (Q, C) per pattern
     t_part, w_part = np.zeros(nb), np.zeros(nb)
@@ -461,7 +477,12 @@ def _leaf_radii(slabs: _Slabs, leaves: list[_Leaf], r_target: float) -> None:
         cap_r = np.where(X["tfail"][sj, j], 0.0, cap[rows])
         pre = _joint_pre(X["Hc"][sj, j], X["Hr"][sj, j], X["Tc"][sj, j], X["Tr"][sj, j], mr, wr,
                          cr, c2lo, c2hi, N, Hm, tparts)
-        pre["c0"] = pre["c0"] + pen[rows] * c2hi ** 1.5
+        # before the wrong-sign penalty: the corrected form uses it for the leaves on which
+        # this pattern is the natural one (their penalty is 0)
+        pos = np.full(nb, -1)
+        pos[rows] = np.arange(rows.size)
+        joints[j] = (pos, dict(pre))
+        pre["c0"] = pre["c0"] + pen[rows] * pre["nhi"]     # the penalty in p, times |c|^3
         QC[j, 0, rows], QC[j, 1, rows] = Q + PAD * scale, C + PAD * scale
         pats.append((j, rows, Q + pen[rows] + PAD * scale, C + PAD * scale, rho_lo[rows], cap_r,
                      pre))
@@ -479,16 +500,18 @@ def _leaf_radii(slabs: _Slabs, leaves: list[_Leaf], r_target: float) -> None:
         r_tier = np.full(nb, S)
         for j, rows, Q, C, rho_lo, cap, pre in pats:
             r_j = _root(Q, C, D[rows], rho_lo, S)
-            todo = r_j < S        # the joint and corrected forms only where they can help
+            # the joint and corrected forms only where they can help: below S, and on leaves
+            # that an earlier (larger) tier has not already proved past S
+            todo = (r_j < S) & (r_best[rows] < S)
             if todo.any():
                 sub = {k: v[todo] for k, v in pre.items()}
                 r_j[todo] = np.maximum(r_j[todo], _joint_radius(sub, rho_lo[todo],
                                                                 D[rows][todo], S))
-            todo = r_j < S
+            todo = (r_j < S) & (r_best[rows] < S)
             if mk and todo.any():
                 r_j[todo] = np.maximum(r_j[todo], _corrected_radius(
                     slabs, j, i, rows[todo], si, QC, D, rho_lo[todo], S, sign_info, blo, bhi,
-                    gam, hq))
+                    gam, hq, joints))
             r_j = np.minimum(r_j, cap)
             # a pattern that is not reached below S does not limit the radius
             r_j = np.where(rho_lo >= S, S, r_j)
@@ -503,13 +526,15 @@ def _leaf_radii(slabs: _Slabs, leaves: list[_Leaf], r_target: float) -> None:
 def _corrected_radius(slabs: _Slabs, j: int, i: int, rows: np.ndarray, si: np.ndarray,
                       QC: np.ndarray, D: np.ndarray, rho_lo: np.ndarray, S: float,
                       sign_info: dict, blo: np.ndarray, bhi: np.ndarray, gam: np.ndarray,
-                      hq: list, steps: int = 24) -> np.ndarray:
+                      hq: list, joints: dict | None = None,
+                      steps: int = BISECT_STEPS) -> np.ndarray:
     """Radius of pattern ``j`` on the leaves ``rows`` by the natural branch plus the damping
     correction (docs/sound-region.md §10.3): where the arguments ``k`` of ``j`` that have the
     wrong sign keep their origin sign on the slab, ``g = g_nat + sum_k G_w,k (|a_k| -
     s_k a_k)`` with ``0 <= |a_k| - s_k a_k <= 2 (rho B_k - A_k)_+`` and ``|G_w,k(rho d)| <=
-    rho Gamma_k + rho^2 Hq_k`` (``G_w,k(0) = 0``; ``hq[i][k]`` per leaf). 0 where the form
-    does not apply."""
+    rho Gamma_k + rho^2 Hq_k`` (``G_w,k(0) = 0``; ``hq[i][k]`` per leaf). The natural branch
+    is bounded by the smaller of its separate bound and, where ``joints`` holds it, its joint
+    bound (§10.2). 0 where the form does not apply."""
     X = slabs.arr
     mk = slabs.m
     sj = si[rows]
@@ -534,11 +559,24 @@ def _corrected_radius(slabs: _Slabs, j: int, i: int, rows: np.ndarray, si: np.nd
     jn = j ^ flip
     Qn, Cn = QC[jn, 0, rows], QC[jn, 1, rows]
     Dr = D[rows]
+    # the natural branch's joint bound, grouped by natural pattern: (selection, F)
+    jparts = []
+    for u in np.unique(jn) if joints else ():
+        if int(u) not in joints:
+            continue
+        pos_u, pre_u = joints[int(u)]
+        sel = (jn == u) & (pos_u[rows] >= 0)
+        if sel.any():
+            sub = {k: v[pos_u[rows[sel]]] for k, v in pre_u.items()}
+            jparts.append((sel, _joint_sup(sub, rho_lo[sel], Dr[sel])))
 
     def F(r: np.ndarray) -> np.ndarray:
         def p(x: np.ndarray) -> np.ndarray:
             return Qn + Cn * x / 6.0 + Dr * x * x / 24.0
         v = np.maximum(p(rho_lo), p(r))
+        for sel, F_joint in jparts:
+            jm = F_joint(r[sel])
+            v[sel] = np.minimum(v[sel], jm)
         with np.errstate(divide="ignore", invalid="ignore"):
             for wrong, B, A, G1, Hq in terms:
                 c = 2.0 * np.maximum(B - A / r, 0.0) * (G1 + r * Hq)
@@ -572,17 +610,17 @@ def _joint_pre(Hc: np.ndarray, Hr: np.ndarray, Tc: np.ndarray, Tr: np.ndarray, m
                N_up: np.ndarray, Hm: np.ndarray, tparts: tuple) -> dict[str, np.ndarray]:
     """The parts of the joint bound (docs/sound-region.md §10.2) that do not depend on
     ``rho``: the expansion of ``P(c) = |c|_min c^T M c + rho T[c, c, c] / 6`` (``M = H / 2``)
-    about the box centre, from the contractions ``Hm``, ``tparts`` of :func:`_quad_up` and
-    :func:`_cubic_up`."""
-    M = 0.5 * Hc
+    about the box centre, a bound of ``|c|^3 p(rho)``, from the contractions ``Hm``,
+    ``tparts`` of :func:`_quad_up` and :func:`_cubic_up`; ``nlo``, ``nhi`` bound ``|c|^3`` on
+    the box."""
     nmin, nmax = np.sqrt(c2min), np.sqrt(c2max)
     Mm = 0.5 * Hm
     Tm, Tmm, Tmmm, www, rrr = tparts
-    return {"nmin": nmin, "nmax": nmax, "w": w,
+    return {"w": w, "nlo": _down(c2min * nmin), "nhi": _up(c2max * nmax),
             "P0a": nmin * np.einsum("bi,bi->b", m, Mm), "P0b": Tmmm / 6.0,
             "ga": 2.0 * nmin[:, None] * Mm, "gb": 0.5 * Tmm,
-            "Ha": 2.0 * nmin[:, None, None] * M, "Hb": Tm,
-            "c3": www / 6.0 + rrr / 6.0,
+            "Ha": nmin[:, None, None] * Hc, "Hb": Tm,
+            "c3": (www + rrr) / 6.0,
             "c0": nmin * 0.5 * np.einsum("bi,bij,bj->b", cab, Hr, cab)
             + (nmax - nmin) * np.maximum(N_up, 0.0),
             "scale": nmin * np.abs(Mm).sum(axis=1) * np.abs(m).sum(axis=1)
@@ -590,26 +628,33 @@ def _joint_pre(Hc: np.ndarray, Hr: np.ndarray, Tc: np.ndarray, Tr: np.ndarray, m
 
 
 def _joint_bound(pre: dict[str, np.ndarray], rho: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """Upper bound of ``|c|^3 p(rho)`` over each box (§10.2); convex in ``rho``."""
-    w = pre["w"]
-    g = np.abs(pre["ga"] + rho[:, None] * pre["gb"])
+    """Upper bound of ``p(rho)`` on each box: the bound of ``|c|^3 p`` (convex in ``rho``)
+    divided by the largest ``|c|^3`` where it is negative, by the smallest otherwise (so
+    non-decreasing in that bound)."""
+    g = pre["ga"] + rho[:, None] * pre["gb"]
     H = pre["Ha"] + rho[:, None, None] * pre["Hb"]
-    diag = np.einsum("bii->bi", H)
-    quad = (np.einsum("bi,bij,bj->b", w, np.abs(H), w)
-            - np.einsum("bi,bi->b", np.abs(diag) - np.maximum(diag, 0.0), w * w))
-    val = (pre["P0a"] + rho * pre["P0b"] + np.einsum("bi,bi->b", g, w) + 0.5 * quad
-           + rho * pre["c3"] + pre["c0"] + D * rho * rho / 24.0 * pre["nmax"] ** 3)
-    return val + PAD * (np.abs(val) + pre["scale"] * (1.0 + rho) ** 3)
+    val = (pre["P0a"] + rho * pre["P0b"] + _box_quad_max(g, H, pre["w"])
+           + rho * pre["c3"] + pre["c0"] + D * rho * rho / 24.0 * pre["nhi"])
+    val = _up(val + PAD * (np.abs(val) + pre["scale"] * (1.0 + rho) ** 3))
+    return _up(np.where(val < 0.0, val / pre["nhi"], val / pre["nlo"]))
+
+
+def _joint_sup(pre: dict[str, np.ndarray], rho_lo: np.ndarray, D: np.ndarray) -> Any:
+    """``F(r)``: an upper bound of ``p`` on ``[rho_lo, r]`` over each box, the larger of the
+    joint bound's values at the two ends (it is convex in ``rho``), so non-decreasing in
+    ``r``."""
+    lo = _joint_bound(pre, rho_lo, D)
+
+    def F(r: np.ndarray) -> np.ndarray:
+        return np.maximum(lo, _joint_bound(pre, r, D))
+    return F
 
 
 def _joint_radius(pre: dict[str, np.ndarray], rho_lo: np.ndarray, D: np.ndarray, S: float,
-                  steps: int = 24) -> np.ndarray:
-    """Largest ``r <= S`` (bisection) with the joint bound negative at ``rho_lo`` and ``r``
-    (the bound is convex in ``rho``, so it is negative on ``[rho_lo, r]``); ``rho_lo`` when it
-    is not negative at ``rho_lo``."""
-    def F(r: np.ndarray) -> np.ndarray:
-        return _joint_bound(pre, r, D)
-
+                  steps: int = BISECT_STEPS) -> np.ndarray:
+    """Largest ``r <= S`` (bisection) with the joint bound negative on ``[rho_lo, r]``;
+    ``rho_lo`` when it is not negative at ``rho_lo``."""
+    F = _joint_sup(pre, rho_lo, D)
     return _bisect_up(F, rho_lo, F(rho_lo) < 0.0, S, steps)
 
 

@@ -187,3 +187,80 @@ def test_scenario_rejects_an_unknown_sound_method() -> None:
     assert TerminalSpec(r=0.2, alpha=0.9).sound_method == "auto"
     with pytest.raises(ValidationError, match="sound_method"):
         TerminalSpec(r=0.2, alpha=0.9, sound_method="fast")
+
+
+def _box_samples(g: np.ndarray, H: np.ndarray, w: np.ndarray, rng: np.random.Generator,
+                 n: int = 20000) -> float:
+    """Largest sampled ``g.d + d^T H d / 2`` over ``|d_i| <= w_i`` (corners and interior)."""
+    d = rng.uniform(-1.0, 1.0, size=(n, w.size)) * w
+    d[: n // 4] = np.sign(d[: n // 4]) * w
+    return float((d @ g + 0.5 * np.einsum("bi,ij,bj->b", d, H, d)).max())
+
+
+def test_separable_box_bound_encloses_samples_and_is_exact_for_diagonal_forms() -> None:
+    """The separable (weighted Gershgorin) bound of a quadratic over a box (docs/sound-region.md
+    §10.2): never below a sampled maximum, never above the magnitude bound it replaces, and
+    exact for a diagonal form, where the maximum is ``sum_i max_|x|<=w_i (g_i x + h_i x^2/2)``
+    in closed form."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n = 6
+        A = rng.normal(size=(n, n))
+        H = 0.5 * (A + A.T) - rng.uniform(0.0, 4.0) * np.eye(n)
+        g = rng.normal(size=n) * rng.uniform(0.0, 2.0)
+        w = rng.uniform(0.0, 1.0, size=n)
+        w[rng.integers(n)] = 0.0                       # a face coordinate is fixed
+        b = rt._box_quad_max(g[None], H[None], w[None])[0]
+        magnitude = np.abs(g) @ w + 0.5 * (w @ np.abs(H) @ w - np.abs(np.diag(H)) @ (w * w)
+                                           + np.maximum(np.diag(H), 0.0) @ (w * w))
+        assert _box_samples(g, H, w, rng) <= b + 1e-12
+        assert b <= magnitude + 1e-12
+    h = np.array([-4.0, -1.0, 2.0])
+    g, w = np.array([1.0, 3.0, -1.0]), np.array([0.5, 1.0, 0.25])
+    exact = 1.0 ** 2 / 8.0 + (3.0 * 1.0 - 0.5) + (0.25 + 0.0625)   # interior, corner, convex
+    assert rt._box_quad_max(g[None], np.diag(h)[None], w[None])[0] == pytest.approx(exact)
+
+
+def test_broken_separable_bound_without_off_diagonal_weights_is_refuted() -> None:
+    """Dropping the off-diagonal weights (``Lam = diag(H)``) gives a bound that samples
+    exceed, so the sampled comparison above can fail."""
+    rng = np.random.default_rng(4)
+    refuted = 0
+    for _ in range(50):
+        A = rng.normal(size=(6, 6))
+        H = 0.5 * (A + A.T) - 2.0 * np.eye(6)
+        g, w = rng.normal(size=6), rng.uniform(0.2, 1.0, size=6)
+        broken = rt._box_quad_max(g[None], np.diag(np.diag(H))[None], w[None])[0]
+        refuted += _box_samples(g, H, w, rng) > broken
+    assert refuted >= 25
+
+
+def test_limiting_auv_leaf_past_a_damping_crossing_holds_on_samples(monkeypatch) -> None:
+    """A leaf of paper-case1-reach just past the crossing of the yaw-rate damping (t in
+    [17.83, 17.93] s): the corrected form with the natural branch's joint bound proves more
+    than with its separate bound alone (docs/sound-region.md §10.3), and ``V_dot + E`` is
+    negative at sampled points of the leaf up to the proved radius."""
+    system, P, K = _design("paper-case1-reach")
+    W = np.linalg.inv(np.linalg.cholesky(0.5 * (P + P.T))).T
+    sl = rt._Slabs(rt.branch_programs(system, 0.5 * (P + P.T), K, W), system.nx,
+                   np.array(rt.TIERS) * 1.985)
+    lo = np.array([-0.5, -1.0, -1.0, -1.0, -1.0, -1.0])
+    hi = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+    t0, t1 = 17.830773480662987, 17.930386740331492
+
+    def radius() -> float:
+        leaf = rt._Leaf(lo, hi, t0, t1, 6)
+        rt._leaf_radii(sl, [leaf], 1.985)
+        return leaf.r
+
+    r = radius()
+    original = rt._corrected_radius
+    monkeypatch.setattr(rt, "_corrected_radius",
+                        lambda *a: original(*a[:-1], None))   # without the joint bound
+    assert r > radius()
+    rng = np.random.default_rng(0)
+    c = rng.uniform(lo, hi, size=(20000, 6))
+    rho = r * rng.uniform(0.0, 1.0, size=20000) ** (1.0 / 6.0)
+    E = W @ (c / np.linalg.norm(c, axis=1, keepdims=True) * rho[:, None]).T
+    ts = rng.uniform(t0, t1, size=20000)
+    assert system.vdot_plus_e(E, ts, P, K).max() <= 0.0
