@@ -7,6 +7,8 @@ For a scenario (default ``paper-case1-reach``) and each control period ``T`` (``
    from its design it sets ``terminal.alpha = exp(-c* delta_s / 2)`` (the scenario's rule,
    with that design's ``c*``) and ``lipschitz.box_halfwidth`` = the exact bounding box of
    ``{||e||_P <= r}`` over the reference rotations, + 2 % (rounded up to 4 digits);
+   If that run has no ``eta_max`` (e.g. the scenario's box does not hold the design's
+   ellipsoid), it is repeated at ``f = 0`` with that alpha and box first;
 2. bisects ``f`` on a grid of ``1 / --f-steps`` for the largest ``f`` with ``x0`` inside the
    box and the hard OCP feasible at ``x0`` (the certify pipeline's own H5 stage and seed, on
    the fixed design: the design does not depend on ``x0``);
@@ -95,6 +97,20 @@ def search_period(base: Scenario, paper_x0: np.ndarray, T: float, *, f_steps: in
     out: dict[str, Any] = {"T": T, "rounds": [{"f": 0.0, "alpha": alpha, "box": box,
                                                 **_summary(cert)}]}
     log(f"T={T}: f=0 {cert.verdict} eta_max={cert.quantities.get('eta_max')}")
+    for _ in range(max_rounds):
+        # the scenario's box may not hold this design's ellipsoid (e.g. the terminal radius
+        # moved): at f = 0, take the box and alpha of the design's rules and certify again
+        if cert.quantities.get("eta_max") is not None or "design" not in cert.quantities:
+            break
+        _, alpha0, box0 = _design_rules(sc, cert, alpha_decimals)
+        if alpha0 == alpha and box0 == box:
+            break
+        alpha, box = alpha0, box0
+        sc = reach_variant(base, T=T, x0=fraction_x0(ref, paper_x0, 0.0), alpha=alpha, box=box)
+        cert = certify(sc, seed=seed)
+        out["rounds"].append({"f": 0.0, "alpha": alpha, "box": box, **_summary(cert)})
+        log(f"T={T}: f=0 (design's box {box}, alpha {alpha}) {cert.verdict} "
+            f"eta_max={cert.quantities.get('eta_max')}")
     e_paper = np.abs(ref.error(np.asarray(paper_x0, float), 0.0))
     for _ in range(max_rounds):
         design, alpha_new, box_new = _design_rules(sc, cert, alpha_decimals)
