@@ -95,7 +95,8 @@ def _cfg_audit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--certificates", type=Path, default=Path("certificates"))
     p.add_argument("--reports", type=Path, default=Path("reports"))
     p.add_argument("--case", action="append", default=None,
-                   help="only this built-in case (repeatable; default paper-case1, paper-case2)")
+                   help="only this paper case and its family, or one shipped scenario of it "
+                        "(e.g. paper-case1-sound); repeatable; default paper-case1, paper-case2")
     p.add_argument("--quiet", action="store_true", help="no per-stage progress on stderr")
     p.add_argument("--evidence-budget", type=int, default=None,
                    help="falsifier examples per property attached to each certificate "

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..certificate import Certificate
-from ..errors import SolverError
+from ..errors import ScenarioError, SolverError
 from ..problem import build
 from ..scenario import Scenario, load_scenario
 from .outputs import write_outputs
@@ -96,6 +96,32 @@ def at_half_eta(cert: Certificate, sc: Scenario) -> Scenario:
     return sc.with_updates({"disturbance.eta": float(eta) / 2, "assumptions": assumptions})
 
 
+def audit_target(name: str) -> tuple[str, str | None]:
+    """What ``certify-audit --case name`` regenerates: ``(case, None)`` for a paper case of
+    :data:`AUDIT_CASES` (its whole family), ``(case, suffix)`` for one shipped scenario of a
+    family (``-tuned``: re-run at half its ``eta_max`` as in the full audit;
+    ``-computed`` / ``-computed-certifiable``: that pair; a suffix of
+    :data:`AUDIT_EXTRA_SUFFIXES`: that scenario alone).
+
+    Raises
+    ------
+    ScenarioError
+        ``name`` is none of these.
+    """
+    from ..scenario import builtin_scenarios
+
+    if name in AUDIT_CASES:
+        return name, None
+    for case in AUDIT_CASES:
+        suffix = name[len(case):] if name.startswith(case) else ""
+        if suffix in ("-tuned", "-computed", "-computed-certifiable") + AUDIT_EXTRA_SUFFIXES \
+                and (suffix == "-computed-certifiable" or name in builtin_scenarios()):
+            return case, suffix
+    names = sorted(AUDIT_CASES) + sorted(n for n in builtin_scenarios()
+                                         if any(n.startswith(c + "-") for c in AUDIT_CASES))
+    raise ScenarioError("--case", f"{name!r} is not a case of the audit ({', '.join(names)})")
+
+
 def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("reports"),
               cases: tuple[str, ...] = AUDIT_CASES, progress: ProgressFn | None = None,
               evidence_budget: int = EVIDENCE_BUDGET) -> dict[str, Certificate]:
@@ -116,7 +142,8 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
     json_dir, report_dir : Path
         Where the certificates and the report folders go.
     cases : tuple of str
-        The paper cases.
+        The paper cases (each with its family), or single shipped scenarios of a family
+        (:func:`audit_target`).
     progress : callable, optional
         The certify progress callback.
     evidence_budget : int
@@ -193,9 +220,17 @@ def run_audit(json_dir: Path = Path("certificates"), report_dir: Path = Path("re
             if f"{case}{suffix}" in builtin_scenarios():
                 run(load_scenario(f"{case}{suffix}"))
 
-    for case in cases:
-        run(load_scenario(case))
-        run_certifiable(case)
-        run_tuned(case)
-        run_extra(case)
+    targets = [audit_target(case) for case in cases]   # a bad name fails before any work
+    for base, suffix in targets:
+        if suffix is None:
+            run(load_scenario(base))
+            run_certifiable(base)
+            run_tuned(base)
+            run_extra(base)
+        elif suffix == "-tuned":
+            run_tuned(base)
+        elif suffix in ("-computed", "-computed-certifiable"):
+            run_certifiable(base)
+        else:
+            run(load_scenario(base + suffix))
     return done
