@@ -61,7 +61,14 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
         terminal_region,
     )
 
-    ev = assumption2_evidence(problem, design.P, design.K, design.frame, design.r, seed=seed)
+    reg = term.region
+    same = (isinstance(reg, RegionResult) and getattr(term, "frame", None) == design.frame
+            and np.array_equal(getattr(term, "P", None), design.P)
+            and np.array_equal(getattr(term, "K", None), design.K))
+    # the radius search's sound branch and bound on these P, K (reused at r when it covers r)
+    proved = ((reg.worst.get("sound") or {}).get("ray") if same else None)
+    ev = assumption2_evidence(problem, design.P, design.K, design.frame, design.r, seed=seed,
+                              sound_proved=proved)
     check = lyapunov_region(
         r=design.r, evidence=ev,
         method="dense sampling of X_r x t (seeded), multi-start IPOPT worst-case search, "
@@ -69,7 +76,6 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
                "ray-wise bound (stmpc_verify.terminal.region, docs/sound-region.md)")
     check = require_level(check, problem.scenario.terminal.region_evidence)
     data.checks.append(check)
-    reg = term.region
     if not isinstance(reg, RegionResult):
         reg = terminal_region(problem, design.P, design.K, design.frame, seed=seed)
     rs = {k: (None if v is None else float(v)) for k, v in reg.r.items()}
@@ -84,7 +90,7 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
                                      for k, v in reg.worst.items()}}
     snd = ev.get("sound") or {}
     if "leaves" in snd or "reason" in snd:   # a branch and bound ran (docs/sound-region.md §6, §10)
-        out["sound_ray"] = {k: snd.get(k) for k in SOUND_RECORD_KEYS}
+        out["sound_ray"] = {k: snd.get(k) for k in SOUND_RECORD_KEYS + ("reused",)}
     smp = ev.get("sampled")
     if smp is not None:
         E = np.asarray(smp["e"], float)

@@ -333,8 +333,12 @@ def assumption2_sound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: f
 def assumption2_evidence(problem: Problem | TerminalSystem, P: np.ndarray, K: np.ndarray,
                          frame: str | None, r: float, *, seed: int | None = None,
                          samples: int | None = None, starts: int | None = None,
-                         levels: tuple[str, ...] = LEVELS) -> dict[str, dict[str, Any]]:
+                         levels: tuple[str, ...] = LEVELS,
+                         sound_proved: dict[str, Any] | None = None
+                         ) -> dict[str, dict[str, Any]]:
     """Assumption 2(2) at a *given* ``(P, K, r)``: evidence per level (module docstring).
+    ``sound_proved``: a branch and bound record on the same ``P``, ``K`` to reuse at the sound
+    level where its radius covers ``r`` (:func:`_sound_at`).
 
     Each entry has ``max_value`` (of ``V_dot + E`` found, for ``sound`` an upper bound on the
     Hessian's ``lambda_max``), ``holds`` (bool, when the level could decide) and the level's
@@ -361,7 +365,7 @@ def assumption2_evidence(problem: Problem | TerminalSystem, P: np.ndarray, K: np
                          argmax_t=s["argmax_t"], holds=s["holds"])
     if "sound" in levels:
         out["sound"] = _sound_at(system, P, K, r, _budget(ts), ray=_ray_on(ts),
-                                 max_evals=_evals(ts), method=_method(ts))
+                                 max_evals=_evals(ts), method=_method(ts), proved=sound_proved)
     return out
 
 
@@ -425,14 +429,22 @@ def _ray_on(tsp: Any) -> bool:
 
 def _sound_at(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: float,
               budget: float, ray: bool = True, max_evals: int = 10_000_000,
-              method: str = "auto") -> dict[str, Any]:
+              method: str = "auto", proved: dict[str, Any] | None = None) -> dict[str, Any]:
     """``sound`` evidence at ``r``: the box-Hessian test, then the branch and bound of
     :func:`sound_bound` (docs/sound-region.md) when the first does not pass (either proof
-    suffices)."""
+    suffices). ``proved``: the record of a branch and bound that already ran on the same
+    system, ``P`` and ``K`` (the radius search of :func:`terminal_region`); where it proved a
+    radius ``>= r`` it is the proof at ``r`` and no second branch and bound runs (§8)."""
     rec = assumption2_sound(system, P, K, r)
     if rec.get("verdict") == "holds" or not ray:
         return rec
-    ray = sound_bound(system, P, K, r, budget, max_evals, method)
+    if proved is not None and proved.get("r") is not None and float(proved["r"]) >= r:
+        ray = {k: proved.get(k) for k in SOUND_RECORD_KEYS}
+        ray.update(verdict="holds", holds=True,
+                   reused=f"the radius search's branch and bound proved r = {proved['r']:.6g} "
+                          f">= {r:.6g} on the same P, K (docs/sound-region.md §8)")
+    else:
+        ray = sound_bound(system, P, K, r, budget, max_evals, method)
     ray["box_hessian"] = {k: rec.get(k) for k in ("verdict", "max_value", "reason")}
     if ray["verdict"] == "inconclusive" and rec.get("verdict") != "inconclusive":
         ray["verdict"] = rec["verdict"]   # the box test decided "fails-test"

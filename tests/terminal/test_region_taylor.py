@@ -264,3 +264,26 @@ def test_limiting_auv_leaf_past_a_damping_crossing_holds_on_samples(monkeypatch)
     E = W @ (c / np.linalg.norm(c, axis=1, keepdims=True) * rho[:, None]).T
     ts = rng.uniform(t0, t1, size=20000)
     assert system.vdot_plus_e(E, ts, P, K).max() <= 0.0
+
+
+def test_region_stage_reuses_a_search_that_covers_the_radius(monkeypatch) -> None:
+    """The sound level at the design radius reuses the radius search's branch and bound when
+    it proved a radius at least as large (same P, K; docs/sound-region.md §8), and runs its
+    own otherwise; a record that proved less is never turned into a pass."""
+    import stmpc_verify.terminal.region as region
+
+    system = _scalar(lambda e, u, t: u + e ** 3)
+    calls = []
+    real = region.sound_bound
+
+    def counted(*a, **k):  # noqa: ANN002,ANN003,ANN202
+        calls.append(a[3])
+        return real(*a, **k)
+    monkeypatch.setattr(region, "sound_bound", counted)
+    monkeypatch.setattr(region, "assumption2_sound", lambda *a, **k: {"verdict": "fails-test"})
+    searched = real(system, P1, K1, 1.0, 30.0, method="taylor")     # proves 0.7036
+    out = region._sound_at(system, P1, K1, 0.5, 30.0, method="taylor", proved=searched)
+    assert searched["r"] == pytest.approx(0.7036, abs=1e-4)
+    assert calls == [] and out["verdict"] == "holds" and f"{searched['r']:.6g}" in out["reused"]
+    out = region._sound_at(system, P1, K1, 0.8, 30.0, method="taylor", proved=searched)
+    assert calls == [0.8] and out["verdict"] != "holds"
