@@ -239,6 +239,32 @@ def _jumps_at_crossing(ray_g: ca.Function, new_ins: tuple) -> list[ca.SX | None]
     return out
 
 
+def search_frame(system: TerminalSystem, P: np.ndarray, slabs: int | None,
+                 slabs_per_s: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """The common start of both branch and bounds: ``P`` symmetrised, ``W = L^-T``
+    (``P = L L^T``, so ``||e||_P = ||W^-1 e||``) and the number of initial time slabs
+    (``slabs_per_s`` per second of reference; 1 if time-invariant)."""
+    P = 0.5 * (np.asarray(P, float) + np.asarray(P, float).T)
+    W = np.linalg.inv(np.linalg.cholesky(P)).T
+    if slabs is None:
+        t0, t1 = system.t_range
+        slabs = 1 if system.time_invariant else max(1, int(np.ceil((t1 - t0) * slabs_per_s)))
+    return P, W, int(slabs)
+
+
+#: What makes a branch and bound ``inconclusive`` (never ``holds``): an operation the interval
+#: evaluator cannot enclose, an enclosure outside its domain, or a failed precondition.
+INCONCLUSIVE_ERRORS = (interval.UnsupportedOperationError, interval.IntervalDomainError,
+                       PreconditionError)
+
+
+def inconclusive(out: dict[str, Any], exc: Exception, tic: float) -> dict[str, Any]:
+    """``out`` marked ``inconclusive`` with the reason ``exc`` (no radius)."""
+    out.update(verdict="inconclusive", r=None, holds=False,
+               reason=f"{type(exc).__name__}: {exc}", time=time.perf_counter() - tic)
+    return out
+
+
 def check_reference_solution(system: TerminalSystem) -> None:
     """Raise :class:`PreconditionError` unless ``F(0, 0, t) = 0`` at 11 sampled times: the
     reference solves the error system, so ``V_dot + E`` has zero value and gradient at
@@ -771,12 +797,9 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
         ``evals``, ``orders`` (leaf counts per bound), the limiting leaf and ``time``.
     """
     tic = time.perf_counter()
-    P = 0.5 * (np.asarray(P, float) + np.asarray(P, float).T)
-    W = np.linalg.inv(np.linalg.cholesky(P)).T
+    P, W, slabs = search_frame(system, P, slabs, SLABS_PER_S)
     nx = system.nx
     t0, t1 = system.t_range
-    if slabs is None:
-        slabs = 1 if system.time_invariant else max(1, int(np.ceil((t1 - t0) * SLABS_PER_S)))
     out: dict[str, Any] = {"level": "sound", "r_target": float(r_target), "slabs": int(slabs),
                            "backend": backend, "batch": int(batch),
                            "method": "ray-wise Taylor bounds (order 3 / order 2) with interval "
@@ -826,11 +849,8 @@ def sound_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target:
             evals, max_evals, time_budget, tic)
         if stopped is not None:
             out["stopped"] = stopped
-    except (interval.UnsupportedOperationError, interval.IntervalDomainError,
-            PreconditionError) as exc:
-        out.update(verdict="inconclusive", r=None, holds=False,
-                   reason=f"{type(exc).__name__}: {exc}", time=time.perf_counter() - tic)
-        return out
+    except INCONCLUSIVE_ERRORS as exc:
+        return inconclusive(out, exc, tic)
     r_worst, _, face, worst = heap[0]
     orders: dict[str, int] = {}
     r_by_bound: dict[str, float] = {}      # smallest leaf radius per bound (a diagnostic)

@@ -44,8 +44,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .. import interval
 from .region_sound import (
+    INCONCLUSIVE_ERRORS,
     Enclosure,
     PreconditionError,
     _rebuild,
@@ -53,7 +53,9 @@ from .region_sound import (
     check_reference_solution,
     cut_leaf,
     face_leaves,
+    inconclusive,
     refine,
+    search_frame,
 )
 from .system import TerminalSystem
 
@@ -729,12 +731,9 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
         the limiting leaf, ``stopped`` and ``time``.
     """
     tic = time.perf_counter()
-    P = 0.5 * (np.asarray(P, float) + np.asarray(P, float).T)
-    W = np.linalg.inv(np.linalg.cholesky(P)).T
+    P, W, slabs = search_frame(system, P, slabs, SLABS_PER_S)
     nx = system.nx
     t0, t1 = system.t_range
-    if slabs is None:
-        slabs = 1 if system.time_invariant else max(1, int(np.ceil((t1 - t0) * SLABS_PER_S)))
     out: dict[str, Any] = {"level": "sound", "r_target": float(r_target), "slabs": int(slabs),
                            "method": "origin Taylor bound of the smooth branches (order 4 "
                                      "remainder, damping corrections), branch and bound over "
@@ -755,11 +754,8 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
                                    lambda leaves: _leaf_radii(sl, leaves, r_target),
                                    evals, max_evals, time_budget, tic)
         out["stopped"] = stopped or "target proved"
-    except (interval.UnsupportedOperationError, interval.IntervalDomainError,
-            PreconditionError) as exc:
-        out.update(verdict="inconclusive", r=None, holds=False,
-                   reason=f"{type(exc).__name__}: {exc}", time=time.perf_counter() - tic)
-        return out
+    except INCONCLUSIVE_ERRORS as exc:
+        return inconclusive(out, exc, tic)
     r_worst, _, face, worst = heap[0]
     out.update(r=float(r_worst), holds=bool(r_worst >= r_target),
                verdict="holds" if r_worst >= r_target else "fails-test",
