@@ -8,7 +8,11 @@
 * ``stmpc-verify report CERT.json [--out DIR]`` renders the pages again from a certificate
   into ``DIR/<name>/`` (default ``stmpc-verify-out/``).
 * ``stmpc-verify certify-audit [--certificates DIR] [--reports DIR]`` regenerates the shipped
-  audit in ``certificates/`` and ``reports/`` (the only command that writes there).
+  audit in ``certificates/`` and ``reports/``.
+* ``stmpc-verify levers SCENARIO [--out DIR] [--reuse DIR] [--jobs N]`` certifies the design
+  with its reach levers added one at a time (:mod:`stmpc_verify.certify.levers`) and writes
+  ``levers.json`` and ``levers.md`` (default ``stmpc-verify-out/levers-<name>``); exit 0 when
+  the table was made, whatever the rows' verdicts.
 
 Progress: one line per stage on stderr (a rich spinner on a terminal, plain lines with the
 stage's time otherwise); ``--quiet`` silences it (:mod:`stmpc_verify.progress`).
@@ -120,9 +124,58 @@ def _run_audit(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cfg_levers(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="built-in name or path to a scenario .toml")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output folder (default: {WORK_DIR}/levers-<name>)")
+    p.add_argument("--reuse", type=Path, default=None,
+                   help="a folder of certificates (e.g. certificates/) reused for the rows "
+                        "whose scenario hash they carry")
+    p.add_argument("--compare", type=Path, default=None,
+                   help="the design's compare.json for the closed-loop rows (used only when "
+                        "its scenario hash is the design's)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no line per finished row on stderr")
+
+
+def _run_levers(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from .certify.levers import lever_markdown, lever_table
+    from .io import atomic_write_json, atomic_write_text
+    from .scenario import load_scenario
+
+    if args.jobs < 1:
+        raise ScenarioError("--jobs", f"must be >= 1, got {args.jobs}")
+    if args.reuse is not None and not args.reuse.is_dir():
+        raise ScenarioError("--reuse", f"{args.reuse} is not a folder")
+    sc = load_scenario(args.scenario)
+    compare = None
+    if args.compare is not None:
+        try:
+            compare = json.loads(args.compare.read_text())
+        except (OSError, ValueError) as exc:
+            raise ScenarioError("--compare", f"cannot read {args.compare}: {exc}") from None
+        if (compare.get("scenario") or {}).get("sha256") != sc.sha256():
+            raise ScenarioError("--compare", f"{args.compare} is not a run of this scenario "
+                                "(its scenario sha256 differs)")
+    say = None if args.quiet else (lambda text: print(f"levers: {text}", file=sys.stderr))
+    data = lever_table(sc, reuse=args.reuse, jobs=args.jobs, progress=say)
+    out = args.out if args.out is not None else WORK_DIR / f"levers-{sc.name}"
+    atomic_write_json(out / "levers.json", data)
+    atomic_write_text(out / "levers.md", lever_markdown(data, compare))
+    for r in data["rows"]:
+        print(f"{r['label']}: eta_max {r.get('eta_max')}, {r['verdict']}")
+    print(f"-> {out}")
+    return EXIT_OK
+
+
 command("certify", "certify a scenario: every condition of the paper, certificate + report")(
     (_cfg_certify, _run_certify))
 command("report", "render the markdown/HTML report of a certificate again")(
     (_cfg_report, _run_report))
 command("certify-audit", "regenerate the shipped audit certificates and reports")(
     (_cfg_audit, _run_audit))
+command("levers", "eta_max of a design with its reach levers added one at a time")(
+    (_cfg_levers, _run_levers))

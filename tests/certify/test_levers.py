@@ -1,0 +1,134 @@
+"""The lever table (``stmpc-verify levers``): which levers a design uses, rows that differ from
+the baseline only in one lever, and the table end to end on the toy design."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from stmpc_verify.certify import certify
+from stmpc_verify.certify.levers import LEVERS, lever_rows, used_levers
+from stmpc_verify.cli import main
+from stmpc_verify.scenario import load_scenario
+
+TOY = Path(__file__).parents[1] / "data" / "toy-certified.toml"
+
+
+def _toy_with_levers(tmp_path: Path) -> Path:
+    """The toy design with two levers: the log-norm trigger bound and the bisected radius."""
+    text = TOY.read_text().replace('name = "toy-point-certified"', 'name = "toy-levers"')
+    text = text.replace('frame = "inertial"', 'frame = "inertial"\nradius_rule = "bisection"')
+    path = tmp_path / "toy-levers.toml"
+    path.write_text(text + '\n[trigger]\nbound = "lognorm"\n')
+    return path
+
+
+def _flat(data: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in data.items():
+        key = f"{prefix}{k}"
+        out.update(_flat(v, key + ".") if isinstance(v, dict) else {key: v})
+    return out
+
+
+@pytest.mark.parametrize("name, keys", [
+    ("paper-case1", []),                       # the paper's design: no lever
+    ("paper-case1-reach", ["lognorm", "radius", "sound-bounds"]),
+    ("paper-case1-sound", ["lognorm", "radius", "sound-region", "sound-bounds"]),
+])
+def test_used_levers_of_the_shipped_designs(name: str, keys: list[str]) -> None:
+    """The levers named in each scenario file's fields (trigger.bound, radius_rule,
+    sound_boxes, region_evidence) are found, and no other."""
+    assert [lv.key for lv in used_levers(load_scenario(name))] == keys
+
+
+def test_rows_differ_from_the_baseline_in_one_lever_only() -> None:
+    """Baseline: every used lever field at its default; each further row changes exactly the
+    fields of its lever (plus name and assumptions) back to the design's values; the last
+    row is the design itself (same scenario hash)."""
+    sc = load_scenario("paper-case1-sound")
+    rows = lever_rows(sc)
+    assert [lv for _, lv, _ in rows] == [[], ["lognorm"], ["radius"], ["sound-region"],
+                                         ["sound-bounds"],
+                                         ["lognorm", "radius", "sound-region", "sound-bounds"]]
+    assert rows[-1][2].sha256() == sc.sha256()
+    base = _flat(rows[0][2].to_data())
+    design = _flat(sc.to_data())
+    fields = {lv.key: set(lv.fields) for lv in LEVERS}
+    # the baseline is the scenario defaults in every lever field
+    assert base["trigger.bound"] == "gronwall"
+    assert base["terminal.radius_rule"] == "safety"
+    assert base["terminal.region_evidence"] == "worst-case-search"
+    assert "lipschitz.sound_boxes" not in base and "terminal.sound_evals" not in base
+    ignore = {"name"}
+    for _, (key,), row in rows[1:-1]:
+        got = _flat(row.to_data())
+        changed = {k for k in set(got) | set(base)
+                   if got.get(k) != base.get(k) and k not in ignore
+                   and not k.startswith("assumptions.")}
+        assert changed and changed <= fields[key], (key, changed)
+        assert all(got.get(k) == design.get(k) for k in fields[key])
+    # the user's problem is the design's in every row
+    for _, _, row in rows:
+        for k in ("x0", "disturbance.eta", "horizon.T", "terminal.alpha", "seed"):
+            assert _flat(row.to_data()).get(k) == design.get(k)
+
+
+def test_a_design_without_levers_is_one_row() -> None:
+    sc = load_scenario("paper-case1")
+    rows = lever_rows(sc)
+    assert len(rows) == 1 and rows[0][2].sha256() == sc.sha256()
+
+
+def test_lever_table_end_to_end_on_the_toy(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    """``stmpc-verify levers`` on a toy design with two levers: exit 0, both files written, the
+    rows' eta_max equal an independent certify run of the same row scenario, the log-norm
+    lever changes eta_max, and the design's own certificate is reused from --reuse only
+    when its scenario hash matches."""
+    toy = _toy_with_levers(tmp_path)
+    certs = tmp_path / "certs"
+    assert main(["certify", str(toy), "--out", str(certs), "--quiet"]) == 0
+    out = tmp_path / "levers"
+    assert main(["levers", str(toy), "--out", str(out), "--reuse", str(certs),
+                 "--quiet"]) == 0
+    data = json.loads((out / "levers.json").read_text())
+    md = (out / "levers.md").read_text()
+    assert [r["levers"] for r in data["rows"]] == [[], ["lognorm"], ["radius"],
+                                                   ["lognorm", "radius"]]
+    assert "| baseline + lognorm |" in md
+    assert not list(out.glob("*.tmp*"))
+    rows = lever_rows(load_scenario(toy))
+    for rec, (_, _, sc) in zip(data["rows"][:2], rows[:2], strict=True):
+        cert = certify(sc)
+        assert rec["scenario_sha256"] == sc.sha256()
+        assert rec["eta_max"] == pytest.approx(cert.quantities["eta_max"], rel=1e-12)
+        assert rec["source"] == "certify"
+    assert data["rows"][1]["eta_max"] > 2 * data["rows"][0]["eta_max"]
+    assert data["rows"][-1]["source"].startswith("reused")
+    # a certificate of another scenario under the design's name is not reused
+    other = json.loads((certs / "toy-levers.json").read_text())
+    other["scenario_sha256"] = "0" * 64
+    (certs / "toy-levers.json").write_text(json.dumps(other))
+    assert main(["levers", str(toy), "--out", str(out), "--reuse", str(certs),
+                 "--quiet"]) == 0
+    assert json.loads((out / "levers.json").read_text())["rows"][-1]["source"] == "certify"
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["levers", "no-such-scenario"], "scenario"),
+    (["levers", "paper-case1", "--jobs", "0"], "--jobs"),
+    (["levers", "paper-case1", "--reuse", "/nonexistent/folder"], "--reuse"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv: list[str], field: str, capsys) -> None:  # noqa: ANN001
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
+
+
+def test_a_compare_run_of_another_scenario_is_refused(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    bad = tmp_path / "compare.json"
+    bad.write_text(json.dumps({"scenario": {"name": "paper-case1", "sha256": "0" * 64}}))
+    assert main(["levers", "paper-case1", "--compare", str(bad)]) == 2
+    assert "--compare" in capsys.readouterr().err
