@@ -12,15 +12,17 @@ module                 stage
 ``eta_search``         ``eta_max`` (bisection) and the ``(r, eta)`` map
 ``outputs``            certificate JSON and report, written atomically
 ``audit``              the shipped audit (``stmpc-verify certify-audit``)
+``levers``             the lever table (``stmpc-verify levers``)
 =====================  ==========================================================
 """
 
 from .audit import AUDIT_CASES, at_half_eta, certifiable_variant, run_audit
 from .closed_forms import inputs_from_data
 from .eta_search import eta_max_closed_form, rmap
+from .levers import lever_rows, lever_table, used_levers
 from .outputs import write_outputs
 from .pipeline import FAIL_FAST_REASON, ProgressFn, certify
 
 __all__ = ["AUDIT_CASES", "FAIL_FAST_REASON", "ProgressFn", "at_half_eta", "certifiable_variant",
-           "certify", "eta_max_closed_form", "inputs_from_data", "rmap", "run_audit",
-           "write_outputs"]
+           "certify", "eta_max_closed_form", "inputs_from_data", "lever_rows", "lever_table",
+           "rmap", "run_audit", "used_levers", "write_outputs"]

@@ -170,7 +170,29 @@ def _binding(per_check: dict[str, Any]) -> str | None:
 
 def row_record(label: str, levers: list[str], sc: Scenario, cert: Any, seconds: float,
                source: str) -> dict[str, Any]:
-    """What the table keeps of one row's certificate."""
+    """What the table keeps of one row's certificate.
+
+    Parameters
+    ----------
+    label : str
+        Row label.
+    levers : list of str
+        Keys of the levers the row adds to the baseline.
+    sc : Scenario
+        The row's scenario.
+    cert : Certificate
+        Its certificate.
+    seconds : float
+        Wall time of the certify run (of the original run for a reused certificate).
+    source : str
+        ``"certify"`` or where the reused certificate came from.
+
+    Returns
+    -------
+    dict
+        Verdict, declared eta, ``eta_max`` (all required checks and closed forms only), the
+        binding check, blockers, ``r`` and its level, the bound form and its constant.
+    """
     q = cert.quantities
     dz = q.get("design") or {}
     region = (q.get("region") or {})
@@ -272,8 +294,20 @@ def _g(v: Any, fmt: str = ".4g") -> str:
 
 
 def lever_markdown(data: dict[str, Any], compare: dict[str, Any] | None = None) -> str:
-    """The lever table as markdown; ``compare``: the design's ``compare.json`` (same scenario
-    hash) for the closed-loop rows."""
+    """The lever table as markdown.
+
+    Parameters
+    ----------
+    data : dict
+        The output of :func:`lever_table`.
+    compare : dict, optional
+        The design's ``compare.json`` (checked by the caller to carry the same scenario hash)
+        for the closed-loop rows.
+
+    Returns
+    -------
+    str
+    """
     lines = [f"# Lever table: `{data['design']}`", "",
              f"Scenario sha256 `{data['scenario_sha256']}`; seed {data['seed']}. Each row is "
              "one certify run of the design with the levers named in the first column "
