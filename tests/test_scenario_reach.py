@@ -160,3 +160,25 @@ def test_case2_offset_broken_variants(offset_certified) -> None:  # noqa: ANN001
     assert at and not beyond and info["x0_in_box"] and info["h5"] is False
     s = simulate(pb, d, "stmpc", x0=np.asarray(fraction_x0(pb, paper, 0.0))).summary
     assert s["solves_before_Xr"] == 0
+
+
+@pytest.mark.parametrize("case", ["paper-case1", "paper-case1-reach", "paper-case2-reach",
+                                  "paper-case1-sound", "paper-case2-offset"])
+def test_shipped_comparison_and_lever_reports_are_current(case: str) -> None:
+    """The shipped ``reports/compare-NAME`` and ``reports/levers-NAME`` were made from the
+    scenario as it is now (a field added with a default changes the hash: re-run them), and
+    the lever table's last row is the shipped certificate's ``eta_max``."""
+    sc = load_scenario(case)
+    compare = json.loads((ROOT / "reports" / f"compare-{case}" / "compare.json").read_text())
+    assert compare["scenario"]["sha256"] == sc.sha256(), "comparison report is stale"
+    if case == "paper-case1":
+        paper_lf = ROOT / "reports" / "compare-paper-case1" / "paper-lf" / "compare.json"
+        lf = sc.with_updates({"lipschitz.use": "paper"})
+        assert json.loads(paper_lf.read_text())["scenario"]["sha256"] == lf.sha256()
+        return
+    levers = json.loads((ROOT / "reports" / f"levers-{case}" / "levers.json").read_text())
+    assert levers["scenario_sha256"] == sc.sha256(), "lever table is stale"
+    cert = json.loads((ROOT / "certificates" / f"{case}.json").read_text())
+    last = levers["rows"][-1]
+    assert last["scenario_sha256"] == cert["scenario_sha256"]
+    assert last["eta_max"] == cert["quantities"]["eta_max"]
