@@ -21,6 +21,7 @@ stage's time otherwise); ``--quiet`` silences it (:mod:`stmpc_verify.progress`).
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from .cli import EXIT_NOT_CERTIFIED, EXIT_OK, command
@@ -38,6 +39,25 @@ def stage_printer(quiet: bool = False, prefix: str = "certify"):  # noqa: ANN201
     return progress_for(quiet, prefix)
 
 
+def _add_workers(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes for the sound Taylor branch and bound (docs/sound-region.md "
+                        "§10.5; the same result for every count; default "
+                        "$STMPC_VERIFY_WORKERS or 1)")
+
+
+def _set_workers(args: argparse.Namespace) -> None:
+    """``--workers N``: the environment variable the Taylor branch and bound reads."""
+    from .terminal.region_taylor import WORKERS_ENV
+
+    n = getattr(args, "workers", None)
+    if n is None:
+        return
+    if n < 1:
+        raise ScenarioError("--workers", f"must be >= 1, got {n}")
+    os.environ[WORKERS_ENV] = str(n)
+
+
 def _cfg_certify(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="built-in name or path to a scenario .toml")
     p.add_argument("--out", type=Path, default=None,
@@ -46,11 +66,13 @@ def _cfg_certify(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr (default: one line per stage with its time)")
+    _add_workers(p)
 
 
 def _run_certify(args: argparse.Namespace) -> int:
     from .certify import certify, write_outputs
 
+    _set_workers(args)
     if args.seed is not None and args.seed < 0:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
     from .progress import progress_for
@@ -105,6 +127,7 @@ def _cfg_audit(p: argparse.ArgumentParser) -> None:
     p.add_argument("--evidence-budget", type=int, default=None,
                    help="falsifier examples per property attached to each certificate "
                         "(default 5; 0: no evidence section)")
+    _add_workers(p)
 
 
 def _run_audit(args: argparse.Namespace) -> int:
@@ -112,6 +135,7 @@ def _run_audit(args: argparse.Namespace) -> int:
     from .certify.audit import EVIDENCE_BUDGET
     from .progress import progress_for
 
+    _set_workers(args)
     budget = EVIDENCE_BUDGET if args.evidence_budget is None else args.evidence_budget
     if budget < 0:
         raise ScenarioError("--evidence-budget", f"must be >= 0, got {budget}")

@@ -38,12 +38,15 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import multiprocessing
+import os
 import time
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from ..errors import ScenarioError
 from .region_sound import (
     INCONCLUSIVE_ERRORS,
     Enclosure,
@@ -77,6 +80,10 @@ HINT_RADIUS = 1.0
 BISECT_STEPS = 16
 #: Largest number of damping arguments that vanish at the origin (2^m branch patterns).
 MAX_ZERO_ARGS = 6
+#: Environment variable with the default number of worker processes (§10.5).
+WORKERS_ENV = "STMPC_VERIFY_WORKERS"
+#: Leaves per worker below which a round is evaluated in the calling process.
+MIN_LEAVES_PER_WORKER = 128
 
 
 def _z_dependence(f: ca.Function) -> None:
@@ -699,9 +706,80 @@ def _split(leaf: _Leaf, fixed: int) -> tuple[_Leaf, _Leaf]:
     return cut_leaf(leaf, None if (leaf.split_time and leaf.t1 > leaf.t0) or w[j] <= 0.0 else j)
 
 
+def default_workers() -> int:
+    """Worker processes of the Taylor branch and bound: ``$STMPC_VERIFY_WORKERS`` (default 1).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ScenarioError
+        The variable is not an integer >= 1.
+    """
+    raw = os.environ.get(WORKERS_ENV, "1").strip() or "1"
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ScenarioError(WORKERS_ENV, f"must be an integer >= 1, got {raw!r}")
+    return n
+
+
+#: The slab cache of a forked worker (set in the parent just before the fork).
+_WORKER_SLABS: _Slabs | None = None
+
+
+def _worker_radii(args: tuple) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi, t0, t1, r_target = args
+    leaves = [_Leaf(a, b, c, d, 0) for a, b, c, d in zip(lo, hi, t0, t1, strict=True)]
+    _leaf_radii(_WORKER_SLABS, leaves, r_target)
+    return (np.array([lf.r for lf in leaves]), np.array([lf.split_time for lf in leaves]))
+
+
+class _Radii:
+    """The leaf evaluation of a round (§10.5), in this process or on ``workers`` forked
+    processes. A leaf's radius is a function of the leaf alone (each row of the batched
+    arithmetic is computed on its own), so the result is the same for every number of
+    workers; the workers keep their own slab caches."""
+
+    def __init__(self, slabs: _Slabs, r_target: float, workers: int) -> None:
+        self.slabs, self.r_target, self.workers = slabs, r_target, workers
+        self.pool: Any = None
+        if workers > 1 and "fork" not in multiprocessing.get_all_start_methods():
+            self.workers = 1          # same result, one process (no fork on this platform)
+
+    def __call__(self, leaves: list[_Leaf]) -> None:
+        if self.workers == 1 or len(leaves) < self.workers * MIN_LEAVES_PER_WORKER:
+            _leaf_radii(self.slabs, leaves, self.r_target)
+            return
+        if self.pool is None:
+            global _WORKER_SLABS
+            _WORKER_SLABS = self.slabs
+            self.pool = multiprocessing.get_context("fork").Pool(self.workers)
+        parts = [list(range(k, len(leaves), self.workers)) for k in range(self.workers)]
+        args = [(np.array([leaves[i].lo for i in ix]), np.array([leaves[i].hi for i in ix]),
+                 [leaves[i].t0 for i in ix], [leaves[i].t1 for i in ix], self.r_target)
+                for ix in parts]
+        for ix, (r, split_time) in zip(parts, self.pool.map(_worker_radii, args), strict=True):
+            for i, ri, si in zip(ix, r, split_time, strict=True):
+                leaves[i].r, leaves[i].split_time = float(ri), bool(si)
+
+    def close(self) -> None:
+        global _WORKER_SLABS
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+            self.pool = None
+        _WORKER_SLABS = None
+
+
 def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target: float, *,
                   slabs: int | None = None, max_evals: int = 10_000_000,
-                  time_budget: float = 60.0, batch: int = BATCH) -> dict[str, Any]:
+                  time_budget: float = 60.0, batch: int = BATCH,
+                  workers: int | None = None) -> dict[str, Any]:
     """Largest radius ``<= r_target`` on which ``V_dot + E <= 0`` is proved by the origin
     Taylor bound of the smooth branches (sound level; docs/sound-region.md §10).
 
@@ -722,6 +800,9 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
         Wall-clock cap in seconds.
     batch : int
         Leaves split per round.
+    workers : int, optional
+        Processes that evaluate the leaves of a round (forked; default
+        :func:`default_workers`). The result does not depend on it (§10.5).
 
     Returns
     -------
@@ -731,6 +812,9 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
         the limiting leaf, ``stopped`` and ``time``.
     """
     tic = time.perf_counter()
+    workers = default_workers() if workers is None else int(workers)
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     P, W, slabs = search_frame(system, P, slabs, SLABS_PER_S)
     nx = system.nx
     t0, t1 = system.t_range
@@ -750,10 +834,14 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
         heap = [(lf.r, k, i, lf) for k, (i, lf) in enumerate(init)]
         heapq.heapify(heap)
         uid = len(heap)
-        evals, _, stopped = refine(heap, uid, r_target, batch, _splittable, _split,
-                                   lambda leaves: _leaf_radii(sl, leaves, r_target),
-                                   evals, max_evals, time_budget, tic)
+        radii = _Radii(sl, r_target, workers)
+        try:
+            evals, _, stopped = refine(heap, uid, r_target, batch, _splittable, _split, radii,
+                                       evals, max_evals, time_budget, tic)
+        finally:
+            radii.close()
         out["stopped"] = stopped or "target proved"
+        out["workers"] = radii.workers
     except INCONCLUSIVE_ERRORS as exc:
         return inconclusive(out, exc, tic)
     r_worst, _, face, worst = heap[0]

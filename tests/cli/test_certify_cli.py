@@ -65,6 +65,25 @@ def test_certify_bad_seed_and_unknown_scenario(tmp_path):
     assert res.returncode == 2 and "scenario" in res.stderr
 
 
+def test_bad_worker_counts_exit_2(tmp_path, capsys):
+    """``--workers 0`` and a bad ``$STMPC_VERIFY_WORKERS`` are bad input, named in one line."""
+    res = run_cli("certify", "paper-case1", "--workers", "0", "--out", str(tmp_path))
+    assert res.returncode == 2 and "--workers" in res.stderr
+    res = run_cli("certify-audit", "--workers", "-1", "--certificates", str(tmp_path))
+    assert res.returncode == 2 and "--workers" in res.stderr
+    from stmpc_verify.cli import main
+
+    os.environ["STMPC_VERIFY_WORKERS"] = "many"
+    try:
+        sc = load_scenario("paper-case1-sound").with_updates({"terminal.sound_evals": 10})
+        p = tmp_path / "s.toml"
+        p.write_text(tomli_w.dumps(sc.to_data()))
+        assert main(["certify", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+        assert "STMPC_VERIFY_WORKERS" in capsys.readouterr().err
+    finally:
+        del os.environ["STMPC_VERIFY_WORKERS"]
+
+
 def test_report_bad_certificate_exits_2(tmp_path):
     p = tmp_path / "c.json"
     p.write_text(json.dumps({"schema": "stmpc-verify/certificate/1", "verdict": "perhaps"}))

@@ -287,3 +287,47 @@ def test_region_stage_reuses_a_search_that_covers_the_radius(monkeypatch) -> Non
     assert calls == [] and out["verdict"] == "holds" and f"{searched['r']:.6g}" in out["reused"]
     out = region._sound_at(system, P1, K1, 0.8, 30.0, method="taylor", proved=searched)
     assert calls == [0.8] and out["verdict"] != "holds"
+
+
+def _run(workers: int, evals: int = 20000) -> dict:
+    system, P, K = _design("paper-case1-reach")
+    system.t_range = (0.0, 5.0)
+    return taylor_radius(system, P, K, 1.985, max_evals=evals, time_budget=600,
+                         workers=workers)
+
+
+def test_two_workers_give_the_same_result_as_one() -> None:
+    """Rounds evaluated on two forked processes (§10.5) give the same radius, leaves,
+    evaluations and limiting leaf as one process, to the last bit."""
+    one, two = _run(1), _run(2)
+    assert two["workers"] == 2 and one["workers"] == 1
+    for key in ("r", "evals", "leaves", "limiting", "slabs_evaluated"):
+        assert one[key] == two[key], key
+
+
+_ORIG_WORKER_RADII = rt._worker_radii
+
+
+def _swapped_radii(args: tuple) -> tuple:
+    """A broken worker: its radii come back in the reverse order of its leaves."""
+    r, split_time = _ORIG_WORKER_RADII(args)
+    return r[::-1].copy(), split_time[::-1].copy()
+
+
+def test_broken_worker_split_is_caught(monkeypatch) -> None:  # noqa: ANN001
+    """A variant whose workers hand their radii back in the wrong order changes the search,
+    so the comparison of one and two workers can fail."""
+    monkeypatch.setattr(rt, "_worker_radii", _swapped_radii)
+    bad = _run(2)
+    good = _run(1)
+    assert (bad["r"], bad["evals"], bad["limiting"]) != (good["r"], good["evals"],
+                                                          good["limiting"])
+
+
+@pytest.mark.parametrize("raw", ["0", "two", "-1"])
+def test_bad_worker_count_names_the_variable(raw: str, monkeypatch) -> None:
+    from stmpc_verify.errors import ScenarioError
+
+    monkeypatch.setenv(rt.WORKERS_ENV, raw)
+    with pytest.raises(ScenarioError, match=rt.WORKERS_ENV):
+        rt.default_workers()
