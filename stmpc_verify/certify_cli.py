@@ -42,20 +42,21 @@ def stage_printer(quiet: bool = False, prefix: str = "certify"):  # noqa: ANN201
 def _add_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None,
                    help="processes for the sound Taylor branch and bound (docs/sound-region.md "
-                        "§10.5; the same result for every count; default "
-                        "$STMPC_VERIFY_WORKERS or 1)")
+                        "§10.5; the same result for every count when the leaf budget "
+                        "terminal.sound_evals stops it; default $STMPC_VERIFY_WORKERS or 1)")
 
 
 def _set_workers(args: argparse.Namespace) -> None:
-    """``--workers N``: the environment variable the Taylor branch and bound reads."""
-    from .terminal.region_taylor import WORKERS_ENV
+    """``--workers N``: the environment variable the Taylor branch and bound reads; the
+    variable itself is checked here, before any work (one line and exit 2 when bad)."""
+    from .terminal.region_taylor import WORKERS_ENV, default_workers
 
     n = getattr(args, "workers", None)
-    if n is None:
-        return
-    if n < 1:
-        raise ScenarioError("--workers", f"must be >= 1, got {n}")
-    os.environ[WORKERS_ENV] = str(n)
+    if n is not None:
+        if n < 1:
+            raise ScenarioError("--workers", f"must be >= 1, got {n}")
+        os.environ[WORKERS_ENV] = str(n)
+    default_workers()
 
 
 def _cfg_certify(p: argparse.ArgumentParser) -> None:
@@ -158,37 +159,52 @@ def _cfg_levers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compare", type=Path, default=None,
                    help="the design's compare.json for the closed-loop rows (used only when "
                         "its scenario hash is the design's)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="rows certified in parallel processes (default 1)")
+    _add_workers(p)
     p.add_argument("--quiet", action="store_true", help="no line per finished row on stderr")
 
 
-def _run_levers(args: argparse.Namespace) -> int:
+def _read_compare(path: Path, sha: str) -> dict:
+    """A ``compare.json`` of the scenario with hash ``sha`` (else one line, exit 2)."""
     import json
+
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ScenarioError("--compare", f"cannot read {path}: {exc}") from None
+    ctl = data.get("controllers") if isinstance(data, dict) else None
+    if (not isinstance(ctl, dict) or not ctl
+            or not all(isinstance(c, dict) and {"ocp_solves", "solves_before_Xr"} <= set(c)
+                       for c in ctl.values())):
+        raise ScenarioError("--compare", f"{path} is not a compare.json (no controllers with "
+                            "ocp_solves and solves_before_Xr)")
+    if not isinstance(data.get("scenario"), dict) or data["scenario"].get("sha256") != sha:
+        raise ScenarioError("--compare", f"{path} is not a run of this scenario (its scenario "
+                            "sha256 differs)")
+    return data
+
+
+def _run_levers(args: argparse.Namespace) -> int:
     import sys
 
     from .certify.levers import lever_markdown, lever_table
     from .io import atomic_write_json, atomic_write_text
     from .scenario import load_scenario
 
+    _set_workers(args)
     if args.jobs < 1:
         raise ScenarioError("--jobs", f"must be >= 1, got {args.jobs}")
     if args.reuse is not None and not args.reuse.is_dir():
         raise ScenarioError("--reuse", f"{args.reuse} is not a folder")
     sc = load_scenario(args.scenario)
-    compare = None
-    if args.compare is not None:
-        try:
-            compare = json.loads(args.compare.read_text())
-        except (OSError, ValueError) as exc:
-            raise ScenarioError("--compare", f"cannot read {args.compare}: {exc}") from None
-        if (compare.get("scenario") or {}).get("sha256") != sc.sha256():
-            raise ScenarioError("--compare", f"{args.compare} is not a run of this scenario "
-                                "(its scenario sha256 differs)")
+    compare = None if args.compare is None else _read_compare(args.compare, sc.sha256())
     say = None if args.quiet else (lambda text: print(f"levers: {text}", file=sys.stderr))
     data = lever_table(sc, reuse=args.reuse, jobs=args.jobs, progress=say)
     out = args.out if args.out is not None else WORK_DIR / f"levers-{sc.name}"
+    md = lever_markdown(data, compare)
     atomic_write_json(out / "levers.json", data)
-    atomic_write_text(out / "levers.md", lever_markdown(data, compare))
+    atomic_write_text(out / "levers.md", md)
     for r in data["rows"]:
         print(f"{r['label']}: eta_max {r.get('eta_max')}, {r['verdict']}")
     print(f"-> {out}")

@@ -27,6 +27,10 @@ class ScenarioError(ValueError):
         self.reason = reason
         super().__init__(f"{field}: {reason}" if field else reason)
 
+    def __reduce__(self) -> tuple:
+        # pickled with its fields, so it survives a process pool (joblib, multiprocessing)
+        return type(self), (self.field, self.reason)
+
 
 class SolverError(RuntimeError):
     """A numerical solver did not return a usable answer.
@@ -47,3 +51,6 @@ class SolverError(RuntimeError):
         self.detail = detail
         msg = f"{solver} failed with status {status!r}"
         super().__init__(f"{msg}: {detail}" if detail else msg)
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.solver, self.status, self.detail)

@@ -42,28 +42,35 @@ class Lever:
         What it is, with its section of the mathematics documents.
     fields : tuple of str
         Dotted scenario fields; the lever is used when one differs from its default.
-    designs : tuple of str
-        Values of ``terminal.design`` that belong to the lever (set back to the default
-        design in the baseline); other designs are the design's own choice.
+    choices : dict
+        Dotted field -> the values of it that belong to the lever (the lever is used when the
+        field has one of them; the baseline sets it back to the default); other values of
+        such a field (e.g. the paper's bound forms, the LQR designs) are the design's own
+        choice and stay.
     """
 
     key: str
     title: str
     fields: tuple[str, ...]
-    designs: tuple[str, ...] = field(default=())
+    choices: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def all_fields(self) -> tuple[str, ...]:
+        """``fields`` and the fields of ``choices``."""
+        return (*self.fields, *self.choices)
 
 
 #: The levers of issue 9 that scenario fields carry, in the issue's order.
 LEVERS: tuple[Lever, ...] = (
-    Lever("lognorm", "lever 1: trigger bound form (log-norm Lemma 1, docs/bound-forms.md §1)",
-          ("trigger.bound",)),
+    Lever("lognorm", "lever 1: the log-norm trigger bound (Lemma 1 with mu, "
+                     "docs/bound-forms.md §1)", (), {"trigger.bound": ("lognorm",)}),
     Lever("codesign", "lever 2: metric co-designed for a small log-norm "
                       "(docs/metric-codesign.md)",
           ("terminal.codesign_mu", "terminal.codesign_tradeoff", "terminal.codesign_samples"),
-          ("lognorm-codesign",)),
+          {"terminal.design": ("lognorm-codesign",)}),
     Lever("radius", "lever 3: radius selection (bisection, kappa-shifted design; "
                     "docs/bound-forms.md §5)",
-          ("terminal.radius_rule", "terminal.kappa_shift"), ("chen-allgower",)),
+          ("terminal.radius_rule", "terminal.kappa_shift"),
+          {"terminal.design": ("chen-allgower",)}),
     Lever("sound-region", "lever 4: Assumption 2 on X_r at the sound level "
                           "(docs/sound-region.md §8, §10)",
           ("terminal.region_evidence", "terminal.sound_method", "terminal.sound_evals",
@@ -87,7 +94,7 @@ def _defaults(sc: Scenario) -> dict[str, Any]:
     """The resolved data of a scenario with every lever field at its default."""
     out: dict[str, Any] = {}
     for lever in LEVERS:
-        for f in (*lever.fields, "terminal.design"):
+        for f in lever.all_fields():
             section, name = f.split(".")
             spec = type(getattr(sc, section)).model_fields[name]
             out[f] = spec.get_default(call_default_factory=True)
@@ -108,17 +115,16 @@ def used_levers(sc: Scenario) -> list[Lever]:
         In the order of :data:`LEVERS`.
     """
     data, dflt = sc.to_data(), _defaults(sc)
-    design = _get(data, "terminal.design")
     return [lv for lv in LEVERS
-            if any(_get(data, f) != dflt[f] for f in lv.fields) or design in lv.designs]
+            if any(_get(data, f) != dflt[f] for f in lv.fields)
+            or any(_get(data, f) in vals for f, vals in lv.choices.items())]
 
 
 def _reverted(sc: Scenario, lever: Lever) -> dict[str, Any]:
     """Updates that set ``lever`` back to the defaults in ``sc``."""
-    dflt = _defaults(sc)
+    dflt, data = _defaults(sc), sc.to_data()
     up = {f: dflt[f] for f in lever.fields}
-    if _get(sc.to_data(), "terminal.design") in lever.designs:
-        up["terminal.design"] = dflt["terminal.design"]
+    up.update({f: dflt[f] for f, vals in lever.choices.items() if _get(data, f) in vals})
     return up
 
 
@@ -168,7 +174,7 @@ def _binding(per_check: dict[str, Any]) -> str | None:
     return min(vals, key=vals.get) if vals else None
 
 
-def row_record(label: str, levers: list[str], sc: Scenario, cert: Any, seconds: float,
+def row_record(label: str, levers: list[str], sc: Scenario, cert: Any, seconds: float | None,
                source: str) -> dict[str, Any]:
     """What the table keeps of one row's certificate.
 
@@ -182,8 +188,9 @@ def row_record(label: str, levers: list[str], sc: Scenario, cert: Any, seconds: 
         The row's scenario.
     cert : Certificate
         Its certificate.
-    seconds : float
-        Wall time of the certify run (of the original run for a reused certificate).
+    seconds : float or None
+        Wall time of the certify run (of the original run for a reused certificate; None
+        when it did not record one).
     source : str
         ``"certify"`` or where the reused certificate came from.
 
@@ -206,20 +213,27 @@ def row_record(label: str, levers: list[str], sc: Scenario, cert: Any, seconds: 
             "binding": _binding(q.get("eta_max_per_check") or {}),
             "blockers": list(q.get("eta_max_blockers") or []),
             "r": q.get("r"), "r_level": region.get("r_level"),
-            "bound": bound, "constant": const, "constant_evidence": ev}
+            "bound": bound, "constant": const, "constant_evidence": ev,
+            "versions": dict(getattr(cert, "versions", {}) or {})}
 
 
-def _reuse(sc: Scenario, reuse: Path | None) -> Any:
-    """The certificate ``reuse/<name>.json`` when its scenario hash is ``sc``'s, else None."""
+def _reuse(sc: Scenario, reuse: Path | None) -> tuple[Any, str | None]:
+    """``(certificate, note)``: the certificate ``reuse/<name>.json`` when it can be read and
+    its scenario hash is ``sc``'s, else ``None`` with why not (``None`` when there is none)."""
     if reuse is None:
-        return None
+        return None, None
     path = Path(reuse) / f"{sc.name}.json"
     if not path.is_file():
-        return None
+        return None, None
     from ..certificate import load_certificate
 
-    cert = load_certificate(path)
-    return cert if cert.scenario_sha256 == sc.sha256() else None
+    try:
+        cert = load_certificate(path)
+    except (OSError, ValueError) as exc:     # ScenarioError is a ValueError
+        return None, f"{path} not reused: {exc}"
+    if cert.scenario_sha256 != sc.sha256():
+        return None, f"{path} not reused: another scenario hash"
+    return cert, None
 
 
 def _run_row(label: str, levers: list[str], sc: Scenario, reuse: Path | None
@@ -227,18 +241,23 @@ def _run_row(label: str, levers: list[str], sc: Scenario, reuse: Path | None
     from .pipeline import certify
 
     tic = time.perf_counter()
-    cert = _reuse(sc, reuse)
+    cert, note = _reuse(sc, reuse)
     if cert is not None:
-        return row_record(label, levers, sc, cert, float(cert.timings.get("total", math.nan)),
+        total = cert.timings.get("total")
+        return row_record(label, levers, sc, cert, None if total is None else float(total),
                           f"reused {Path(reuse or '') / (sc.name + '.json')}")
     try:
         cert = certify(sc)
     except (ScenarioError, SolverError) as exc:
-        return {"label": label, "levers": levers, "scenario": sc.name,
-                "scenario_sha256": sc.sha256(), "source": "certify",
-                "seconds": time.perf_counter() - tic, "verdict": "error",
-                "error": f"{type(exc).__name__}: {exc}"}
-    return row_record(label, levers, sc, cert, time.perf_counter() - tic, "certify")
+        rec = {"label": label, "levers": levers, "scenario": sc.name,
+               "scenario_sha256": sc.sha256(), "source": "certify",
+               "seconds": time.perf_counter() - tic, "verdict": "error",
+               "error": f"{type(exc).__name__}: {exc}"}
+    else:
+        rec = row_record(label, levers, sc, cert, time.perf_counter() - tic, "certify")
+    if note:
+        rec["note"] = note
+    return rec
 
 
 def lever_table(sc: Scenario, *, reuse: Path | None = None, jobs: int = 1,
@@ -259,7 +278,14 @@ def lever_table(sc: Scenario, *, reuse: Path | None = None, jobs: int = 1,
     Returns
     -------
     dict
-        Plain data (schema :data:`LEVERS_SCHEMA`): ``rows`` and the levers not used.
+        Plain data (schema :data:`LEVERS_SCHEMA`): ``rows``, the levers and whether the
+        design uses them, and ``scenarios`` (the TOML of every row's scenario, with the
+        reverted fields in its ``[assumptions]``).
+
+    Raises
+    ------
+    ScenarioError
+        ``jobs < 1``, or the design's own row cannot be certified (bad input).
     """
     from .pipeline import versions
 
@@ -281,10 +307,15 @@ def lever_table(sc: Scenario, *, reuse: Path | None = None, jobs: int = 1,
         if progress:
             for r in recs:
                 progress(f"{r['label']}: {r['verdict']}")
+    design = recs[-1]
+    if design["verdict"] == "error":
+        # the design itself cannot be certified as given: that is not a lever table
+        raise ScenarioError("scenario", f"{sc.name} cannot be certified: {design['error']}")
     used = {k for _, lv, _ in rows for k in lv}
     return {"schema": LEVERS_SCHEMA, "design": sc.name, "scenario_sha256": sc.sha256(),
             "seed": sc.seed, "versions": versions(), "rows": recs,
-            "levers": [{"key": lv.key, "title": lv.title, "fields": list(lv.fields),
+            "scenarios": {s.name: s.to_toml() for _, _, s in rows},
+            "levers": [{"key": lv.key, "title": lv.title, "fields": list(lv.all_fields()),
                         "used": lv.key in used} for lv in LEVERS],
             "seconds": time.perf_counter() - tic}
 
@@ -333,7 +364,18 @@ def lever_markdown(data: dict[str, Any], compare: dict[str, Any] | None = None) 
                      f"{eta_max} | {_g(r['eta_max_closed_form'])} | {r['binding'] or '–'} | "
                      f"{r['verdict']} at {_g(r['eta'])} | "
                      f"{r['source']} |")
-    lines += ["", "Levers:", ""]
+    ver = data.get("versions") or {}
+    for r in data["rows"]:
+        if r.get("note"):
+            lines.append(f"\n{r['label']}: {r['note']}.")
+        rv = r.get("versions") or {}
+        diff = sorted(k for k in rv if k in ver and rv[k] != ver[k])
+        if diff:
+            lines.append(f"\n{r['label']}: certified with other package versions than this "
+                         "table (" + ", ".join(f"{k} {rv[k]} against {ver[k]}" for k in diff)
+                         + ").")
+    lines += ["", "Every row's scenario is in `levers.json` (`scenarios`): write one to a file "
+              "and run `stmpc-verify certify` on it to check the row.", "", "Levers:", ""]
     for lv in data["levers"]:
         state = "used" if lv["used"] else "not used by this design"
         lines.append(f"- `{lv['key']}` ({state}): {lv['title']}; fields "

@@ -41,6 +41,8 @@ import itertools
 import multiprocessing
 import os
 import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import casadi as ca
@@ -728,8 +730,17 @@ def default_workers() -> int:
     return n
 
 
-#: The slab cache of a forked worker (set in the parent just before the fork).
+#: The slab cache of this worker process (set by :func:`_init_worker` in each forked worker).
 _WORKER_SLABS: _Slabs | None = None
+
+
+def _init_worker(slabs: _Slabs) -> None:
+    """Worker start: the parent's slab cache (inherited through the fork, not pickled); no
+    floating-point warnings (a child must not write to a stream whose lock it inherited)."""
+    global _WORKER_SLABS
+    _WORKER_SLABS = slabs
+    np.seterr(all="ignore")
+    warnings.simplefilter("ignore")
 
 
 def _worker_radii(args: tuple) -> tuple[np.ndarray, np.ndarray]:
@@ -739,41 +750,69 @@ def _worker_radii(args: tuple) -> tuple[np.ndarray, np.ndarray]:
     return (np.array([lf.r for lf in leaves]), np.array([lf.split_time for lf in leaves]))
 
 
+def usable_workers(workers: int) -> int:
+    """``workers`` capped at the machine's cores, and 1 where this process cannot fork
+    children (no ``fork`` start method, or a daemonic process such as a pool worker).
+
+    Parameters
+    ----------
+    workers : int
+        Requested count (>= 1).
+
+    Returns
+    -------
+    int
+    """
+    if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    if multiprocessing.current_process().daemon:
+        return 1
+    return max(1, min(int(workers), os.cpu_count() or 1))
+
+
 class _Radii:
     """The leaf evaluation of a round (§10.5), in this process or on ``workers`` forked
     processes. A leaf's radius is a function of the leaf alone (each row of the batched
     arithmetic is computed on its own), so the result is the same for every number of
-    workers; the workers keep their own slab caches."""
+    workers; the workers keep their own slab caches. ``used`` is the number of processes
+    that evaluated rounds (1 until the pool starts); ``keys`` the slabs of every leaf
+    evaluated."""
 
     def __init__(self, slabs: _Slabs, r_target: float, workers: int) -> None:
-        self.slabs, self.r_target, self.workers = slabs, r_target, workers
+        self.slabs, self.r_target = slabs, r_target
+        self.workers = usable_workers(workers)
         self.pool: Any = None
-        if workers > 1 and "fork" not in multiprocessing.get_all_start_methods():
-            self.workers = 1          # same result, one process (no fork on this platform)
+        self.used = 1
+        self.keys: set[tuple[float, float]] = set()
+
+    def serial(self, leaves: list[_Leaf]) -> None:
+        """Evaluate ``leaves`` in this process."""
+        self.keys.update((lf.t0, lf.t1) for lf in leaves)
+        _leaf_radii(self.slabs, leaves, self.r_target)
 
     def __call__(self, leaves: list[_Leaf]) -> None:
         if self.workers == 1 or len(leaves) < self.workers * MIN_LEAVES_PER_WORKER:
-            _leaf_radii(self.slabs, leaves, self.r_target)
+            self.serial(leaves)
             return
+        self.keys.update((lf.t0, lf.t1) for lf in leaves)
         if self.pool is None:
-            global _WORKER_SLABS
-            _WORKER_SLABS = self.slabs
-            self.pool = multiprocessing.get_context("fork").Pool(self.workers)
+            self.pool = ProcessPoolExecutor(self.workers,
+                                            mp_context=multiprocessing.get_context("fork"),
+                                            initializer=_init_worker, initargs=(self.slabs,))
+            self.used = self.workers
         parts = [list(range(k, len(leaves), self.workers)) for k in range(self.workers)]
         args = [(np.array([leaves[i].lo for i in ix]), np.array([leaves[i].hi for i in ix]),
                  [leaves[i].t0 for i in ix], [leaves[i].t1 for i in ix], self.r_target)
                 for ix in parts]
+        # a worker that dies raises BrokenProcessPool here (an internal error, never a verdict)
         for ix, (r, split_time) in zip(parts, self.pool.map(_worker_radii, args), strict=True):
             for i, ri, si in zip(ix, r, split_time, strict=True):
                 leaves[i].r, leaves[i].split_time = float(ri), bool(si)
 
     def close(self) -> None:
-        global _WORKER_SLABS
         if self.pool is not None:
-            self.pool.terminate()
-            self.pool.join()
+            self.pool.shutdown(wait=True, cancel_futures=True)
             self.pool = None
-        _WORKER_SLABS = None
 
 
 def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target: float, *,
@@ -802,7 +841,9 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
         Leaves split per round.
     workers : int, optional
         Processes that evaluate the leaves of a round (forked; default
-        :func:`default_workers`). The result does not depend on it (§10.5).
+        :func:`default_workers`; capped by :func:`usable_workers`). With a leaf budget that
+        stops the search before ``time_budget`` does, the result does not depend on it
+        (§10.5); a search stopped by the clock evaluates more leaves with more workers.
 
     Returns
     -------
@@ -829,25 +870,25 @@ def taylor_radius(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r_target
         sl = _Slabs(progs, nx, np.array(TIERS) * float(r_target))
         edges = np.linspace(t0, t1, slabs + 1)
         init = face_leaves(nx, edges, _Leaf)
-        _leaf_radii(sl, [lf for _, lf in init], r_target)
+        radii = _Radii(sl, r_target, workers)
+        radii.serial([lf for _, lf in init])
         evals = len(init)
         heap = [(lf.r, k, i, lf) for k, (i, lf) in enumerate(init)]
         heapq.heapify(heap)
         uid = len(heap)
-        radii = _Radii(sl, r_target, workers)
         try:
             evals, _, stopped = refine(heap, uid, r_target, batch, _splittable, _split, radii,
                                        evals, max_evals, time_budget, tic)
         finally:
             radii.close()
         out["stopped"] = stopped or "target proved"
-        out["workers"] = radii.workers
+        out["workers"] = radii.used
     except INCONCLUSIVE_ERRORS as exc:
         return inconclusive(out, exc, tic)
     r_worst, _, face, worst = heap[0]
     out.update(r=float(r_worst), holds=bool(r_worst >= r_target),
                verdict="holds" if r_worst >= r_target else "fails-test",
-               leaves=len(heap), evals=evals, slabs_evaluated=len(sl.index),
+               leaves=len(heap), evals=evals, slabs_evaluated=len(radii.keys),
                limiting={"face": int(face), "c_lo": worst.lo.tolist(), "c_hi": worst.hi.tolist(),
                          "t": [worst.t0, worst.t1], "depth": worst.depth},
                time=time.perf_counter() - tic)

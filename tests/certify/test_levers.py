@@ -56,7 +56,7 @@ def test_rows_differ_from_the_baseline_in_one_lever_only() -> None:
     assert rows[-1][2].sha256() == sc.sha256()
     base = _flat(rows[0][2].to_data())
     design = _flat(sc.to_data())
-    fields = {lv.key: set(lv.fields) for lv in LEVERS}
+    fields = {lv.key: set(lv.all_fields()) for lv in LEVERS}
     # the baseline is the scenario defaults in every lever field
     assert base["trigger.bound"] == "gronwall"
     assert base["terminal.radius_rule"] == "safety"
@@ -116,6 +116,56 @@ def test_lever_table_end_to_end_on_the_toy(tmp_path: Path, capsys) -> None:  # n
     assert json.loads((out / "levers.json").read_text())["rows"][-1]["source"] == "certify"
 
 
+def test_only_the_lever_values_of_a_shared_field_count() -> None:
+    """``trigger.bound`` counts as lever 1 only when it is ``lognorm`` (the paper's forms are
+    the design's own choice); ``terminal.design = "chen-allgower"`` belongs to lever 3 and is
+    set back to the default design in the baseline, an LQR design is not."""
+    sc = load_scenario("paper-case1-reach")
+    linexp = sc.with_updates({"trigger.bound": "paper-linexp"})
+    assert "lognorm" not in [lv.key for lv in used_levers(linexp)]
+    ca = load_scenario("paper-case1").with_updates({"terminal.design": "chen-allgower",
+                                                     "terminal.kappa_shift": 0.1})
+    assert [lv.key for lv in used_levers(ca)] == ["radius"]
+    base = lever_rows(ca)[0][2]
+    assert base.terminal.design == "sdp" and base.terminal.kappa_shift is None
+    lqr = lever_rows(sc)[0][2]
+    assert lqr.terminal.design == sc.terminal.design == "lqr-scheduled"
+
+
+def test_scenario_errors_survive_a_process_pool() -> None:
+    """A row's bad input raised in a joblib worker comes back as the same error (exit 2 in
+    the CLI), not as an unpickling failure."""
+    import pickle
+
+    from stmpc_verify.errors import ScenarioError, SolverError
+
+    e = pickle.loads(pickle.dumps(ScenarioError("terminal.r", "must be > 0")))
+    assert isinstance(e, ScenarioError) and (e.field, e.reason) == ("terminal.r", "must be > 0")
+    s = pickle.loads(pickle.dumps(SolverError("ipopt", "Infeasible", "at t0")))
+    assert (s.solver, s.status, s.detail) == ("ipopt", "Infeasible", "at t0")
+
+
+def test_lever_table_in_two_processes_and_an_unreadable_reuse(tmp_path: Path) -> None:
+    """``--jobs 2`` gives the rows of one process; a certificate in ``--reuse`` that cannot
+    be read is not reused, and the row says why."""
+    toy = _toy_with_levers(tmp_path)
+    certs = tmp_path / "certs"
+    certs.mkdir()
+    (certs / "toy-levers.json").write_text("{not json")
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(["levers", str(toy), "--out", str(one), "--quiet"]) == 0
+    assert main(["levers", str(toy), "--out", str(two), "--jobs", "2", "--reuse", str(certs),
+                 "--quiet"]) == 0
+    a = json.loads((one / "levers.json").read_text())["rows"]
+    b = json.loads((two / "levers.json").read_text())["rows"]
+    assert [r["eta_max"] for r in a] == [r["eta_max"] for r in b]
+    assert b[-1]["source"] == "certify" and "not reused" in b[-1]["note"]
+    assert "not reused" in (two / "levers.md").read_text()
+    scen = json.loads((two / "levers.json").read_text())["scenarios"]
+    assert set(scen) == {r["scenario"] for r in b}
+    assert "set back to the default" in scen["toy-levers.baseline"]
+
+
 @pytest.mark.parametrize("argv, field", [
     (["levers", "no-such-scenario"], "scenario"),
     (["levers", "paper-case1", "--jobs", "0"], "--jobs"),
@@ -127,8 +177,20 @@ def test_bad_input_is_one_line_and_exit_2(argv: list[str], field: str, capsys) -
     assert len(err) == 1 and field in err[0]
 
 
-def test_a_compare_run_of_another_scenario_is_refused(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+@pytest.mark.parametrize("content", [
+    {"scenario": {"name": "paper-case1", "sha256": "0" * 64},
+     "controllers": {"stmpc": {"ocp_solves": 1, "solves_before_Xr": 1}}},
+    {"scenario": {"name": "paper-case1"}},
+    [1, 2],
+])
+def test_a_compare_file_that_is_not_this_scenarios_is_refused(content, tmp_path: Path,
+                                                              capsys) -> None:  # noqa: ANN001
+    """Another scenario's run, a file without controllers, or not an object: one line and
+    exit 2, before any certify run and before any file is written."""
     bad = tmp_path / "compare.json"
-    bad.write_text(json.dumps({"scenario": {"name": "paper-case1", "sha256": "0" * 64}}))
-    assert main(["levers", "paper-case1", "--compare", str(bad)]) == 2
-    assert "--compare" in capsys.readouterr().err
+    bad.write_text(json.dumps(content))
+    out = tmp_path / "out"
+    assert main(["levers", "paper-case1", "--compare", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--compare" in err[0]
+    assert not out.exists()

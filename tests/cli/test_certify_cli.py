@@ -65,23 +65,22 @@ def test_certify_bad_seed_and_unknown_scenario(tmp_path):
     assert res.returncode == 2 and "scenario" in res.stderr
 
 
-def test_bad_worker_counts_exit_2(tmp_path, capsys):
-    """``--workers 0`` and a bad ``$STMPC_VERIFY_WORKERS`` are bad input, named in one line."""
+def test_bad_worker_counts_exit_2(tmp_path, capsys, monkeypatch):
+    """``--workers 0`` and a bad ``$STMPC_VERIFY_WORKERS`` are bad input, named in one line,
+    before any work."""
     res = run_cli("certify", "paper-case1", "--workers", "0", "--out", str(tmp_path))
     assert res.returncode == 2 and "--workers" in res.stderr
     res = run_cli("certify-audit", "--workers", "-1", "--certificates", str(tmp_path))
     assert res.returncode == 2 and "--workers" in res.stderr
     from stmpc_verify.cli import main
 
-    os.environ["STMPC_VERIFY_WORKERS"] = "many"
-    try:
-        sc = load_scenario("paper-case1-sound").with_updates({"terminal.sound_evals": 10})
-        p = tmp_path / "s.toml"
-        p.write_text(tomli_w.dumps(sc.to_data()))
-        assert main(["certify", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-        assert "STMPC_VERIFY_WORKERS" in capsys.readouterr().err
-    finally:
-        del os.environ["STMPC_VERIFY_WORKERS"]
+    monkeypatch.setenv("STMPC_VERIFY_WORKERS", "many")
+    for argv in (["certify", "paper-case1", "--out", str(tmp_path / "o"), "--quiet"],
+                 ["levers", "paper-case1", "--out", str(tmp_path / "l"), "--quiet"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "STMPC_VERIFY_WORKERS" in err[0]
+    assert not (tmp_path / "o").exists() and not (tmp_path / "l").exists()
 
 
 def test_report_bad_certificate_exits_2(tmp_path):

@@ -300,9 +300,26 @@ def test_two_workers_give_the_same_result_as_one() -> None:
     """Rounds evaluated on two forked processes (§10.5) give the same radius, leaves,
     evaluations and limiting leaf as one process, to the last bit."""
     one, two = _run(1), _run(2)
-    assert two["workers"] == 2 and one["workers"] == 1
+    assert two["workers"] == 2 and one["workers"] == 1       # the pool did evaluate rounds
     for key in ("r", "evals", "leaves", "limiting", "slabs_evaluated"):
         assert one[key] == two[key], key
+
+
+def test_two_workers_match_where_slabs_are_split() -> None:
+    """The same on a time-varying scalar oracle where every split halves a slab, so most
+    slabs are first computed inside a worker's own cache."""
+    def rhs(e, u, t):  # noqa: ANN001,ANN202
+        a0 = 0.1 * ca.sin(t)
+        x = e + a0
+        return u + ca.fabs(x) * x - ca.fabs(a0) * a0
+
+    system = _scalar(rhs, t_range=(0.0, 6.0))
+    one, two = (taylor_radius(system, P1, K1, 2.0, max_evals=20000, slabs=200, workers=w)
+                for w in (1, 2))
+    assert (one["workers"], two["workers"]) == (1, 2)
+    for key in ("r", "evals", "leaves", "limiting", "slabs_evaluated"):
+        assert one[key] == two[key], key
+    assert two["slabs_evaluated"] > 10 * two["slabs"]
 
 
 _ORIG_WORKER_RADII = rt._worker_radii
@@ -322,6 +339,24 @@ def test_broken_worker_split_is_caught(monkeypatch) -> None:  # noqa: ANN001
     good = _run(1)
     assert (bad["r"], bad["evals"], bad["limiting"]) != (good["r"], good["evals"],
                                                           good["limiting"])
+
+
+def _failing_radii(args: tuple) -> tuple:
+    """A worker whose leaf bound meets a failed precondition."""
+    raise rt.PreconditionError("an enclosure failed in a worker")
+
+
+def test_a_worker_precondition_failure_is_inconclusive(monkeypatch) -> None:  # noqa: ANN001
+    """A precondition that fails inside a worker makes the level ``inconclusive`` with the
+    reason, never ``holds``, and no worker process is left behind."""
+    import multiprocessing
+
+    monkeypatch.setattr(rt, "_worker_radii", _failing_radii)
+    before = {p.pid for p in multiprocessing.active_children()}   # e.g. joblib's reusable pool
+    res = _run(2)
+    assert res["verdict"] == "inconclusive" and "in a worker" in res["reason"]
+    assert {p.pid for p in multiprocessing.active_children()} <= before
+    assert rt._WORKER_SLABS is None
 
 
 @pytest.mark.parametrize("raw", ["0", "two", "-1"])
