@@ -193,8 +193,6 @@ def _run_levers(args: argparse.Namespace) -> int:
     from .scenario import load_scenario
 
     _set_workers(args)
-    if args.jobs < 1:
-        raise ScenarioError("--jobs", f"must be >= 1, got {args.jobs}")
     if args.reuse is not None and not args.reuse.is_dir():
         raise ScenarioError("--reuse", f"{args.reuse} is not a folder")
     sc = load_scenario(args.scenario)

@@ -120,9 +120,8 @@ def used_levers(sc: Scenario) -> list[Lever]:
             or any(_get(data, f) in vals for f, vals in lv.choices.items())]
 
 
-def _reverted(sc: Scenario, lever: Lever) -> dict[str, Any]:
-    """Updates that set ``lever`` back to the defaults in ``sc``."""
-    dflt, data = _defaults(sc), sc.to_data()
+def _reverted(data: dict[str, Any], dflt: dict[str, Any], lever: Lever) -> dict[str, Any]:
+    """Updates that set ``lever`` back to the defaults ``dflt`` in the scenario data ``data``."""
     up = {f: dflt[f] for f in lever.fields}
     up.update({f: dflt[f] for f, vals in lever.choices.items() if _get(data, f) in vals})
     return up
@@ -145,8 +144,8 @@ def lever_rows(sc: Scenario) -> list[tuple[str, list[str], Scenario]]:
     used = used_levers(sc)
     if not used:
         return [("design (uses no lever)", [], sc)]
-    ups: dict[str, dict[str, Any]] = {lv.key: _reverted(sc, lv) for lv in used}
-    data = sc.to_data()
+    data, dflt = sc.to_data(), _defaults(sc)
+    ups: dict[str, dict[str, Any]] = {lv.key: _reverted(data, dflt, lv) for lv in used}
 
     def variant(suffix: str, keep: Lever | None) -> Scenario:
         updates: dict[str, Any] = {}
@@ -218,8 +217,9 @@ def row_record(label: str, levers: list[str], sc: Scenario, cert: Any, seconds: 
 
 
 def _reuse(sc: Scenario, reuse: Path | None) -> tuple[Any, str | None]:
-    """``(certificate, note)``: the certificate ``reuse/<name>.json`` when it can be read and
-    its scenario hash is ``sc``'s, else ``None`` with why not (``None`` when there is none)."""
+    """``(certificate, text)``: the certificate ``reuse/<name>.json`` and the row's source
+    when it can be read and its scenario hash is ``sc``'s, else ``None`` and why not
+    (``None`` when there is no such file)."""
     if reuse is None:
         return None, None
     path = Path(reuse) / f"{sc.name}.json"
@@ -233,7 +233,7 @@ def _reuse(sc: Scenario, reuse: Path | None) -> tuple[Any, str | None]:
         return None, f"{path} not reused: {exc}"
     if cert.scenario_sha256 != sc.sha256():
         return None, f"{path} not reused: another scenario hash"
-    return cert, None
+    return cert, f"reused {path}"
 
 
 def _run_row(label: str, levers: list[str], sc: Scenario, reuse: Path | None
@@ -241,11 +241,11 @@ def _run_row(label: str, levers: list[str], sc: Scenario, reuse: Path | None
     from .pipeline import certify
 
     tic = time.perf_counter()
-    cert, note = _reuse(sc, reuse)
+    cert, text = _reuse(sc, reuse)
     if cert is not None:
         total = cert.timings.get("total")
         return row_record(label, levers, sc, cert, None if total is None else float(total),
-                          f"reused {Path(reuse or '') / (sc.name + '.json')}")
+                          str(text))
     try:
         cert = certify(sc)
     except (ScenarioError, SolverError) as exc:
@@ -255,8 +255,8 @@ def _run_row(label: str, levers: list[str], sc: Scenario, reuse: Path | None
                "error": f"{type(exc).__name__}: {exc}"}
     else:
         rec = row_record(label, levers, sc, cert, time.perf_counter() - tic, "certify")
-    if note:
-        rec["note"] = note
+    if text:
+        rec["note"] = text
     return rec
 
 
@@ -289,9 +289,9 @@ def lever_table(sc: Scenario, *, reuse: Path | None = None, jobs: int = 1,
     """
     from .pipeline import versions
 
-    rows = lever_rows(sc)
     if jobs < 1:
         raise ScenarioError("--jobs", f"must be >= 1, got {jobs}")
+    rows = lever_rows(sc)
     tic = time.perf_counter()
     if jobs == 1 or len(rows) == 1:
         recs = []
