@@ -29,8 +29,8 @@ def main() -> None:
 
     import statistics
 
-    import stmpc_verify.lipschitz as lip_mod
-    from stmpc_verify.certify import certify
+    import stmpc_verify.offline.lipschitz as lip_mod
+    from stmpc_verify.offline.certify import certify
 
     print(f"certify {args.scenario}  (cpus: {os.cpu_count()})")
     runs: dict[str, list[dict[str, float]]] = {}

@@ -15,13 +15,13 @@ L, as the issue's figure). For every scenario, controller and backend: the **fir
 functions of the run: the build cost) is timed alone; then ``--repeats`` warm runs, whose
 **median** wall time is reported with the ratio to the first backend (the baseline, IPOPT by
 default) in the same run, the ratio to real time, and the median of each component of
-:attr:`stmpc_verify.simulate.SimResult.timing`: ``solver`` (OCP solves), ``plant`` (plant
+:attr:`stmpc_verify.runtime.simulate.SimResult.timing`: ``solver`` (OCP solves), ``plant`` (plant
 integration), ``pred`` (nominal prediction ``x_hat``), ``ctrl`` (trigger rule, terminal law,
 logging, the re-check of each solution, OCP cache lookup), ``setup`` (reference and
 disturbance rows, controller) and ``post`` (errors, ``V``, summary).  ``--single-steps`` adds
 the same runs with one plant step per CasADi call (``simulate(..., blocks=False)``: the
 ablation of the block integration; identical logs).  ``--compare`` times
-:func:`stmpc_verify.compare.run_compare` (four controllers, ``compare <scenario>`` without
+:func:`stmpc_verify.runtime.compare.run_compare` (four controllers, ``compare <scenario>`` without
 writing files) per backend.  ``--against DIR`` also times the ``stmpc`` runs (and
 ``compare``) with the package of another checkout (``DIR/stmpc_verify``, e.g. ``git archive
 f174bbc stmpc_verify | tar -x -C DIR``: the runtime before the block integration), in a child
@@ -45,14 +45,14 @@ from pathlib import Path
 from typing import Any
 
 from stmpc_verify import load_problem
-from stmpc_verify.certificate import load_certificate
-from stmpc_verify.compare import run_compare
-from stmpc_verify.design import Design
-from stmpc_verify.errors import ScenarioError
-from stmpc_verify.io import atomic_write_json
-from stmpc_verify.problem import Problem
-from stmpc_verify.runtime_cli import load_design
-from stmpc_verify.simulate import simulate
+from stmpc_verify.cli.simulate import load_design
+from stmpc_verify.core.certificate import load_certificate
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.errors import ScenarioError
+from stmpc_verify.core.io import atomic_write_json
+from stmpc_verify.core.problem import Problem
+from stmpc_verify.runtime.compare import run_compare
+from stmpc_verify.runtime.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPONENTS = ("solver", "plant", "prediction", "controller", "setup", "post")

@@ -16,8 +16,8 @@ warm-starts from its previous solution as it does by default (it does not shift)
 
 Terminal ingredients: the LQR Riccati ``P`` of the error system linearised at ``x_d(0)``
 (python-control), inertial frame, the scenario's ``d = 0.16``.  The paper's own diagonal ``P`` makes
-the hard OCP infeasible at ``t0`` (see ``tests/ocp/test_core.py`` and the H5 audit), so it is not
-used for a timing sequence of hard solves.
+the hard OCP infeasible at ``t0`` (see ``tests/core/ocp/test_core.py`` and the H5 audit), so it is
+not used for a timing sequence of hard solves.
 
 Printed: median and max solve time per backend (the wall time of the solver call, the fast
 backend's IPOPT fallback included), the ratio to IPOPT, the largest difference to IPOPT in
@@ -40,10 +40,10 @@ import control
 import numpy as np
 
 from stmpc_verify import load_problem
-from stmpc_verify.design import make_design
-from stmpc_verify.io import atomic_write_json
-from stmpc_verify.ocp import OCP, get_ocp
-from stmpc_verify.terminal import linearize_error
+from stmpc_verify.core.design import make_design
+from stmpc_verify.core.io import atomic_write_json
+from stmpc_verify.core.ocp import OCP, get_ocp
+from stmpc_verify.offline.terminal import linearize_error
 
 #: Per-state scale of the measurement perturbation (x, y, psi, u, v, r).
 NOISE_SCALE = np.array([1.0, 1.0, 1.0, 1.0, 0.5, 0.5])
@@ -83,8 +83,8 @@ class DoMPC:
     def __init__(self, pb, des, t_start: float) -> None:  # noqa: ANN001
         import do_mpc
 
-        from stmpc_verify.integrate import rk4_step_expr
-        from stmpc_verify.ocp import stage_error
+        from stmpc_verify.core.integrate import rk4_step_expr
+        from stmpc_verify.core.ocp import stage_error
 
         self.pb = pb
         nx, nu, N = pb.model.nx, pb.model.nu, pb.N

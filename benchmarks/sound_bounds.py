@@ -38,16 +38,16 @@ def main() -> None:
     import numpy as np
 
     from stmpc_verify import load_problem
-    from stmpc_verify.lipschitz import (
+    from stmpc_verify.offline.lipschitz import (
         MAX_BOXES_SET,
         MAX_BOXES_SET_CENTRED,
         QUANTITIES,
         refinement_focus,
     )
-    from stmpc_verify.lipschitz.norms import weighting
-    from stmpc_verify.lipschitz.sampled import draw_samples
-    from stmpc_verify.lipschitz.sets import matrix_function, operating_set
-    from stmpc_verify.lipschitz.sound import sound_bounds
+    from stmpc_verify.offline.lipschitz.norms import weighting
+    from stmpc_verify.offline.lipschitz.sampled import draw_samples
+    from stmpc_verify.offline.lipschitz.sets import matrix_function, operating_set
+    from stmpc_verify.offline.lipschitz.sound import sound_bounds
 
     out = {}
     for name in args.scenarios:

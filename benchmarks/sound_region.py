@@ -47,11 +47,11 @@ def main() -> None:
 
     import numpy as np
 
-    from stmpc_verify.problem import build
-    from stmpc_verify.scenario import load_scenario
-    from stmpc_verify.terminal.region_sound import sound_radius
-    from stmpc_verify.terminal.region_taylor import taylor_radius
-    from stmpc_verify.terminal.system import terminal_system
+    from stmpc_verify.core.problem import build
+    from stmpc_verify.core.scenario import load_scenario
+    from stmpc_verify.offline.terminal.region_sound import sound_radius
+    from stmpc_verify.offline.terminal.region_taylor import taylor_radius
+    from stmpc_verify.offline.terminal.system import terminal_system
 
     rows = []
     for name in args.scenarios:

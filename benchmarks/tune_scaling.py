@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from stmpc_verify.scenario import load_scenario
+from stmpc_verify.core.scenario import load_scenario
 from stmpc_verify.tune.executors import DaskExecutor, LocalExecutor
 from stmpc_verify.tune.study import make_space
 from stmpc_verify.tune.trial import evaluate

@@ -26,9 +26,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from stmpc_verify.problem import build
-from stmpc_verify.scenario import load_scenario
-from stmpc_verify.terminal.system import terminal_system
+from stmpc_verify.core.problem import build
+from stmpc_verify.core.scenario import load_scenario
+from stmpc_verify.offline.terminal.system import terminal_system
 
 
 def matrices(name: str) -> tuple[ca.Function, ca.Function, np.ndarray, tuple, float]:

@@ -40,10 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from stmpc_verify.certify import certify
-from stmpc_verify.conditions.lipschitz import reachable_radius
-from stmpc_verify.design import Design
-from stmpc_verify.io import atomic_write_json
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.io import atomic_write_json
+from stmpc_verify.core.problem import build
+from stmpc_verify.core.scenario import Scenario, load_scenario
+from stmpc_verify.offline.certify import certify
+from stmpc_verify.offline.conditions.lipschitz import reachable_radius
 from stmpc_verify.offline.reach import (
     alpha_rule,
     ellipsoid_box,
@@ -52,9 +54,7 @@ from stmpc_verify.offline.reach import (
     largest_fraction,
     reach_variant,
 )
-from stmpc_verify.problem import build
-from stmpc_verify.scenario import Scenario, load_scenario
-from stmpc_verify.simulate import simulate
+from stmpc_verify.runtime.simulate import simulate
 
 
 def _summary(cert: Any) -> dict[str, Any]:

@@ -11,6 +11,8 @@ import matplotlib
 import pytest
 from hypothesis import HealthCheck, settings
 
+from tests.paths import DATA
+
 matplotlib.use("Agg")
 
 settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True,
@@ -26,13 +28,12 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 def toy():  # noqa: ANN201
     """``(scenario, problem, design)`` of ``tests/data/toy-certified.toml``: a certified design
     whose closed loop solves OCPs (the evidence and property suites run on it)."""
-    from pathlib import Path
 
+    from stmpc_verify.core.problem import build
+    from stmpc_verify.core.scenario import load_scenario
     from stmpc_verify.offline.design import design_from_scenario
-    from stmpc_verify.problem import build
-    from stmpc_verify.scenario import load_scenario
 
-    sc = load_scenario(Path(__file__).parent / "data" / "toy-certified.toml")
+    sc = load_scenario(DATA / "toy-certified.toml")
     pb = build(sc)
     return sc, pb, design_from_scenario(pb)
 

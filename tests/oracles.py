@@ -7,7 +7,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from stmpc_verify.problem import Problem
+from stmpc_verify.core.problem import Problem
 
 
 def model_jacobians(problem: Problem, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@
 * every ``docs/*.md`` is named in the index ``docs/README.md``;
 * every check id of the shipped certificates and of the verdict rule is documented in ``docs/``
   (docs/math.md §9 for the paper's conditions);
-* the worked example of docs/math.md §5.3 agrees with :mod:`stmpc_verify.bounds`.
+* the worked example of docs/math.md §5.3 agrees with :mod:`stmpc_verify.core.bounds`.
 
 Each checker is also run on a deliberately broken input, which it must reject.
 """
@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stmpc_verify import bounds
-from stmpc_verify.certificate import required_checks
+from stmpc_verify.core import bounds
+from stmpc_verify.core.certificate import required_checks
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 
 #: Where citations are resolved (brief of the docs helper, item 3).
@@ -239,7 +239,7 @@ def test_no_citation_outside_repository_FAILS_UNTIL_LEAD_REPLACES_SPEC_SEC() -> 
 
 def test_math_worked_example_matches_bounds(docs: dict[str, str]) -> None:
     """docs/math.md §5.3's worked example (numbers computed by hand, independently of the
-    package) agrees with :mod:`stmpc_verify.bounds` to the printed digits."""
+    package) agrees with :mod:`stmpc_verify.core.bounds` to the printed digits."""
     text = docs["math.md"]
     sec = text[text.index("### 5.3"):text.index("### 5.4")]
     r, d, T, eta, L = 0.2, 0.16, 0.7, 0.003, 1.86

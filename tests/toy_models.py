@@ -10,7 +10,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from stmpc_verify.models import Model, path_derivatives
+from stmpc_verify.core.models import Model, path_derivatives
 
 
 def damped_point(c: float = 0.5, a_max: float = 5.0) -> Model:

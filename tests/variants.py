@@ -3,8 +3,8 @@ tests/property/test_broken_variants.py and tests/evidence/test_worst_case.py."""
 
 from __future__ import annotations
 
-from stmpc_verify.design import Design, make_design
-from stmpc_verify.problem import Problem
+from stmpc_verify.core.design import Design, make_design
+from stmpc_verify.core.problem import Problem
 
 
 def design_variant(pb: Problem, design: Design, **kw: object) -> Design:

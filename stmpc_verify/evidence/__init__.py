@@ -9,8 +9,8 @@
 
 from __future__ import annotations
 
-from .properties import PROPERTIES, RunEvidence, check_run
-from .run import Example, run_example
+from stmpc_verify.evidence.properties import PROPERTIES, RunEvidence, check_run
+from stmpc_verify.evidence.run import Example, run_example
 
 __all__ = ["PROPERTIES", "Example", "RunEvidence", "attach", "check_run", "run_example"]
 
@@ -33,6 +33,6 @@ def attach(cert, budget: int = 20, **options):  # noqa: ANN001,ANN003,ANN201
     Certificate
         A copy with the ``evidence`` section and the re-decided verdict.
     """
-    from .attach import attach as _attach
+    from stmpc_verify.evidence.attach import attach as _attach
 
     return _attach(cert, budget, **options)

@@ -2,7 +2,7 @@
 
 :func:`attach` runs the falsifier on a certificate's design at its certified ``eta`` (and,
 optionally, bisects on ``eta``), records what was exercised and found, and re-decides the
-verdict with :func:`stmpc_verify.certificate.certificate_verdict`: a counterexample at the
+verdict with :func:`stmpc_verify.core.certificate.certificate_verdict`: a counterexample at the
 certified ``eta`` makes ``certified`` impossible.
 """
 
@@ -11,11 +11,18 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..certificate import Certificate, certificate_verdict
-from ..design import Design
-from ..scenario import scenario_from_data
-from .falsify import FalsifyResult, eta_search, falsify, operating_box, search_data, write_results
-from .properties import STATE_PROPERTIES
+from stmpc_verify.core.certificate import Certificate, certificate_verdict
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.scenario import scenario_from_data
+from stmpc_verify.evidence.falsify import (
+    FalsifyResult,
+    eta_search,
+    falsify,
+    operating_box,
+    search_data,
+    write_results,
+)
+from stmpc_verify.evidence.properties import STATE_PROPERTIES
 
 METHOD = ("falsifier: hypothesis search (one find per property, shrinking) over initial states "
           "in and outside X_r and near x0, and admissible piecewise-constant, bang-bang, "
@@ -92,7 +99,7 @@ def attach(cert: Certificate, budget: int = 20, *, seed: int = 0, jobs: int = -1
     -------
     Certificate
         A copy with the ``evidence`` section; its verdict re-decided by
-        :func:`stmpc_verify.certificate.certificate_verdict`.
+        :func:`stmpc_verify.core.certificate.certificate_verdict`.
     """
     sc = scenario_from_data(cert.scenario)
     design = Design.from_data(cert.quantities["design"])

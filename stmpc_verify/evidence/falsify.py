@@ -20,17 +20,21 @@ from typing import Any
 
 import numpy as np
 
-from ..bisect import geometric_bisect
-from ..design import Design
-from ..errors import ScenarioError
-from ..io import atomic_write_json
-from ..problem import Problem, build
-from ..scenario import Scenario, scenario_from_data
-from .properties import PROPERTIES, TOL
-from .run import Example, run_example
-from .signals import PiecewiseSignal
-from .strategies import Space, example_strategy
-from .worst_case import WORST_CASE_PROPERTIES, initial_states, worst_case_search
+from stmpc_verify.core.bisect import geometric_bisect
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.errors import ScenarioError
+from stmpc_verify.core.io import atomic_write_json
+from stmpc_verify.core.problem import Problem, build
+from stmpc_verify.core.scenario import Scenario, scenario_from_data
+from stmpc_verify.evidence.properties import PROPERTIES, TOL
+from stmpc_verify.evidence.run import Example, run_example
+from stmpc_verify.evidence.signals import PiecewiseSignal
+from stmpc_verify.evidence.strategies import Space, example_strategy
+from stmpc_verify.evidence.worst_case import (
+    WORST_CASE_PROPERTIES,
+    initial_states,
+    worst_case_search,
+)
 
 CX_SCHEMA = "stmpc-verify/counterexample/1"
 SUMMARY_SCHEMA = "stmpc-verify/falsify/1"

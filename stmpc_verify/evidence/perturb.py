@@ -12,7 +12,7 @@ certificate's), and is accepted only where its certification is **established**:
   for ``r' >= r / 1.02`` (docs/evidence.md §8);
 * the closed-form checks (Lemma 1, rule (14), Lemma 2, trigger grid, A3, H1-H3, Theorem 1)
   are **recomputed** at ``(r', eta')`` from the certificate's closed-form inputs, and the
-  certificate's verdict rule (:func:`stmpc_verify.certificate.certificate_verdict`) must give
+  certificate's verdict rule (:func:`stmpc_verify.core.certificate.certificate_verdict`) must give
   ``certified`` on the updated check list.
 
 Anything else is refused with :class:`PerturbationRefused`.
@@ -25,9 +25,9 @@ from typing import Any
 
 from hypothesis import strategies as st
 
-from ..certificate import Certificate, certificate_verdict
-from ..conditions import closed_form_checks
-from ..design import Design
+from stmpc_verify.core.certificate import Certificate, certificate_verdict
+from stmpc_verify.core.design import Design
+from stmpc_verify.offline.conditions import closed_form_checks
 
 #: Theorem 1's left-hand side is sampled from states at this multiple of the certified ``r``.
 THEOREM1_SHELL = 1.02
@@ -60,7 +60,7 @@ def perturbed_design(cert: Certificate, r: float, eta: float) -> Design:
         If the certificate is not certified, the threshold is time-varying, ``r`` is outside
         that range, or a recomputed closed-form check fails.
     """
-    from ..certify.closed_forms import inputs_from_data
+    from stmpc_verify.offline.certify.closed_forms import inputs_from_data
 
     if cert.verdict != "certified":
         raise PerturbationRefused(f"certificate {cert.name!r} is {cert.verdict}, not certified")

@@ -19,12 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from .. import bounds
-from ..design import Design
-from ..ocp import FEAS_TOL, OCPSolution, get_ocp
-from ..problem import Problem
-from ..simulate import SimResult
-from ..trigger import GRID_TOL
+from stmpc_verify.core import bounds
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.ocp import FEAS_TOL, OCPSolution, get_ocp
+from stmpc_verify.core.problem import Problem
+from stmpc_verify.runtime.simulate import SimResult
+from stmpc_verify.runtime.trigger import GRID_TOL
 
 PROPERTIES: tuple[str, ...] = ("P1", "P2", "P2r", "P3", "P4", "P5")
 #: The properties of the closed loop's state (P2r is the trigger rule's own bookkeeping).
@@ -340,7 +340,7 @@ def _p4(pb: Problem, design: Design, res: SimResult, trace: list[dict],
     ``Psi(t_k+1) - Psi(t_k) <= -int_{t_k}^{t_k+1} ||x_hat_e||_Q^2 + Delta2 + Delta3`` between
     consecutive hard solves, ``Delta2 = L_Q sqrt(lmax(Q)/lmin(P)) ((r-d)/L)(1 - e^{-L(T-delta)})``,
     ``Delta3 = r^2 - d^2``; and the loop enters ``X_r`` before the end of the run."""
-    from ..conditions.theorem1 import theorem1_drift, theorem1_LQ
+    from stmpc_verify.offline.conditions.theorem1 import theorem1_drift, theorem1_LQ
 
     h = res.log.t[1] - res.log.t[0]
     Q = np.diag(pb.scenario.weights.Q) if np.ndim(pb.scenario.weights.Q) == 1 \

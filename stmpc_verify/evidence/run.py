@@ -7,11 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..design import Design
-from ..problem import Problem
-from ..simulate import SimResult, simulate
-from .properties import PROPERTIES, RunEvidence, check_run
-from .signals import PiecewiseSignal
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.problem import Problem
+from stmpc_verify.evidence.properties import PROPERTIES, RunEvidence, check_run
+from stmpc_verify.evidence.signals import PiecewiseSignal
+from stmpc_verify.runtime.simulate import SimResult, simulate
 
 
 @dataclass
@@ -39,7 +39,7 @@ def run_example(problem: Problem, design: Design, x0: np.ndarray, signal: Piecew
         Initial state.
     signal : PiecewiseSignal
         Admissible disturbance; ``signal.eta`` is the plant's declared bound (the design is
-        re-derived with it, as in :func:`stmpc_verify.simulate.simulate`).
+        re-derived with it, as in :func:`stmpc_verify.runtime.simulate.simulate`).
     duration : float, optional
         Run length (default the scenario's).
     backend : str, optional

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 from hypothesis import strategies as st
 
-from ..design import Design
-from ..problem import Problem
-from . import signals
-from .signals import PiecewiseSignal
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.problem import Problem
+from stmpc_verify.evidence import signals
+from stmpc_verify.evidence.signals import PiecewiseSignal
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
-"""Offline assembly of a :class:`~stmpc_verify.design.Design`: terminal ingredients from
-:mod:`stmpc_verify.terminal`, the trigger constant from :mod:`stmpc_verify.lipschitz`.
+"""Offline assembly of a :class:`~stmpc_verify.core.design.Design`: terminal ingredients from
+:mod:`stmpc_verify.offline.terminal`, the trigger constant from
+:mod:`stmpc_verify.offline.lipschitz`.
 
 The runtime consumes the result as data (``Design.to_data`` / a certificate); it imports
 nothing of this module.
@@ -9,9 +10,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..design import ConstantEvidence, Design, make_design
-from ..errors import ScenarioError
-from ..problem import Problem
+from stmpc_verify.core.design import ConstantEvidence, Design, make_design
+from stmpc_verify.core.errors import ScenarioError
+from stmpc_verify.core.problem import Problem
 
 __all__ = ["design_from_scenario", "design_from_terminal", "make_design", "paper_constant",
            "trigger_constant", "trigger_mu"]
@@ -35,12 +36,12 @@ def trigger_constant(problem: Problem, P: Any, frame: str,
     -------
     (float, ConstantEvidence, str)
         The paper's value (evidence ``paper``) when ``lipschitz.use = "paper"``, else
-        :func:`stmpc_verify.lipschitz.trigger_lipschitz`.
+        :func:`stmpc_verify.offline.lipschitz.trigger_lipschitz`.
     """
     paper = paper_constant(problem)
     if paper is not None:
         return paper
-    from ..lipschitz import trigger_lipschitz
+    from stmpc_verify.offline.lipschitz import trigger_lipschitz
 
     tc = trigger_lipschitz(problem, P, frame, seed=seed)
     return tc.value, tc.evidence, tc.label
@@ -96,9 +97,10 @@ def design_from_scenario(problem: Problem) -> Design:
     """The scenario's design, computed offline: terminal ingredients and Lipschitz constant.
 
     * ``terminal.design = "given"``: ``P`` from ``weights.P``, ``r`` and ``d`` from the scenario;
-      ``K`` is the LQR gain of :func:`stmpc_verify.terminal.design_terminal`.
+      ``K`` is the LQR gain of :func:`stmpc_verify.offline.terminal.design_terminal`.
     * otherwise: ``P``, ``K`` and the region radius ``r`` computed by
-      :func:`stmpc_verify.terminal.design_terminal`, ``d = alpha r`` with the scenario's ``alpha``.
+      :func:`stmpc_verify.offline.terminal.design_terminal`, ``d = alpha r`` with the scenario's
+      ``alpha``.
     * ``L``: :func:`trigger_constant`.
 
     Parameters
@@ -109,7 +111,7 @@ def design_from_scenario(problem: Problem) -> Design:
     -------
     Design
     """
-    from ..terminal import design_terminal
+    from stmpc_verify.offline.terminal import design_terminal
 
     term = design_terminal(problem)
     L, ev, source = trigger_constant(problem, term.P, term.frame)
@@ -120,7 +122,7 @@ def design_from_scenario(problem: Problem) -> Design:
 def trigger_mu(problem: Problem, P: Any, frame: str, seed: int | None = None
                ) -> tuple[float | None, ConstantEvidence | None, str]:
     """``(mu, evidence, label)`` of the ``lognorm`` bound form
-    (:func:`stmpc_verify.lipschitz.trigger_lognorm`; docs/bound-forms.md §1); ``(None, None,
+    (:func:`stmpc_verify.offline.lipschitz.trigger_lognorm`; docs/bound-forms.md §1); ``(None, None,
     "")`` for the other forms.
 
     Parameters
@@ -149,7 +151,7 @@ def trigger_mu(problem: Problem, P: Any, frame: str, seed: int | None = None
     if sc.lipschitz.use == "paper":
         raise ScenarioError("trigger.bound", "'lognorm' needs a computed mu; the paper gives "
                             "none (set lipschitz.use = 'computed')")
-    from ..lipschitz import trigger_lognorm
+    from stmpc_verify.offline.lipschitz import trigger_lognorm
 
     tc = trigger_lognorm(problem, P, frame, seed=seed)
     return tc.value, tc.evidence, tc.label

@@ -26,15 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from ..conditions.lipschitz import ellipsoid_extents as extents
-from ..design import Design
-from ..problem import Problem, build
-from ..scenario import Scenario
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.problem import Problem, build
+from stmpc_verify.core.scenario import Scenario
+from stmpc_verify.offline.conditions.lipschitz import ellipsoid_extents as extents
 
 #: Relative margin of the Lipschitz box over the exact ellipsoid extents.
 BOX_MARGIN = 0.02
 #: Time-grid points for the ellipsoid extents (the ``lipschitz.set`` check uses
-#: :data:`stmpc_verify.certify.lipschitz_stage.SET_TIMES`).
+#: :data:`stmpc_verify.offline.certify.lipschitz_stage.SET_TIMES`).
 BOX_TIMES = 4001
 
 
@@ -93,7 +93,7 @@ def ellipsoid_extents(problem: Problem, design: Design, rho: float,
     design : Design
         Supplies ``P`` and the frame.
     rho : float
-        P-norm radius (``r + d (N - 1)``, :func:`stmpc_verify.conditions.lipschitz.
+        P-norm radius (``r + d (N - 1)``, :func:`stmpc_verify.offline.conditions.lipschitz.
         reachable_radius`).
     n_times : int
         Points of the time grid.
@@ -103,7 +103,7 @@ def ellipsoid_extents(problem: Problem, design: Design, rho: float,
     numpy.ndarray
         ``(nx,)`` half-extents.
     """
-    from ..certify.lipschitz_stage import reference_frames
+    from stmpc_verify.offline.certify.lipschitz_stage import reference_frames
 
     _, _, frames = reference_frames(problem, design, n_times)
     return extents(design.P, frames, rho).max(axis=0)
@@ -136,7 +136,7 @@ def reach_variant(base: Scenario, *, T: float, x0: list[float] | None = None,
     base : Scenario
     T : float
         Horizon and control period (a whole number of plant steps; checked by
-        :func:`stmpc_verify.problem.build`).
+        :func:`stmpc_verify.core.problem.build`).
     x0, alpha, box, eta : optional
         ``x0``, ``terminal.alpha``, ``lipschitz.box_halfwidth``, ``disturbance.eta``
         (unchanged when ``None``).
@@ -190,8 +190,8 @@ def h5_holds(problem: Problem, design: Design, seed: int) -> tuple[bool, dict[st
     (bool, dict)
         Verdict ``holds`` and the check's data (feasible starts, slack).
     """
-    from ..certify.common import StageData, seeds
-    from ..certify.h5_stage import h5_checks
+    from stmpc_verify.offline.certify.common import StageData, seeds
+    from stmpc_verify.offline.certify.h5_stage import h5_checks
 
     data = StageData()
     h5_checks(problem, design, seeds(seed, 3)[1], data)

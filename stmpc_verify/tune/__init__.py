@@ -6,15 +6,16 @@
 * :mod:`.executors` -- in-process, local processes, ``dask.distributed``;
 * :mod:`.study`     -- the optuna study (SQLite storage, ask/tell, resume);
 * :mod:`.outputs`   -- Pareto front, best design, limiting checks, files;
-* :mod:`.command`   -- the CLI subcommand (imported here so that it registers).
+* :mod:`.finish`    -- the best design and the outputs of a finished run.
+
+The subcommand is :mod:`stmpc_verify.cli.tune`.
 """
 
 from __future__ import annotations
 
-from . import command as _command  # noqa: F401  (registers the `tune` subcommand)
-from .command import finish
-from .space import SearchSpace
-from .study import TuneRun, run_tune
-from .trial import evaluate
+from stmpc_verify.tune.finish import finish
+from stmpc_verify.tune.space import SearchSpace
+from stmpc_verify.tune.study import TuneRun, run_tune
+from stmpc_verify.tune.trial import evaluate
 
 __all__ = ["SearchSpace", "TuneRun", "evaluate", "finish", "run_tune"]

@@ -13,7 +13,7 @@ import os
 from collections.abc import Callable
 from typing import Any
 
-from ..errors import ScenarioError
+from stmpc_verify.core.errors import ScenarioError
 
 #: Thread-count variables set to 1 for local worker processes (inherited at spawn).
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -44,8 +44,8 @@ class SerialExecutor:
 
 def _warm_worker() -> None:
     """Import the trial's modules once when a worker process starts."""
-    from ..certify import certify  # noqa: F401
-    from ..simulate import simulate  # noqa: F401
+    from stmpc_verify.offline.certify import certify  # noqa: F401
+    from stmpc_verify.runtime.simulate import simulate  # noqa: F401
 
 
 class LocalExecutor:

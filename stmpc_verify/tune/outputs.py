@@ -11,8 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..io import atomic_write_json, atomic_write_text, atomic_write_with
-from .study import TuneRun, objectives_of
+from stmpc_verify.core.io import atomic_write_json, atomic_write_text, atomic_write_with
+from stmpc_verify.tune.study import TuneRun, objectives_of
 
 PARETO_SCHEMA = "stmpc-verify/tune/1"
 #: In --maximise-eta mode best.toml declares this fraction of the design's eta_max.

@@ -2,7 +2,7 @@
 
 A trial's parameters are a flat dict (``R_scale``, ``T_periods``, ``alpha``, ``design``, ...);
 :meth:`SearchSpace.updates` turns them into the dotted scenario updates of
-:meth:`stmpc_verify.scenario.Scenario.with_updates`, plus one ``[assumptions]`` entry per
+:meth:`stmpc_verify.core.scenario.Scenario.with_updates`, plus one ``[assumptions]`` entry per
 changed field, so that each trial scenario says what the tune changed.
 """
 
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
-from ..scenario import Scenario
-from ..scenario_tune import TuneSpec
+from stmpc_verify.core.errors import ScenarioError
+from stmpc_verify.core.scenario import Scenario
+from stmpc_verify.core.scenario_tune import TuneSpec
 
 #: The fields of the user's problem; the tune changes them only when ``[tune]`` opens them.
 USER_FIELDS = {"eta": "disturbance.eta", "x0": "x0"}
@@ -60,9 +60,9 @@ class SearchSpace:
     ----------
     scenario : Scenario
         The user's scenario (its ``tune`` table, or the defaults of
-        :class:`~stmpc_verify.scenario_tune.TuneSpec`).
+        :class:`~stmpc_verify.core.scenario_tune.TuneSpec`).
     bound_forms : sequence of str
-        Trigger bound forms certify offers (``stmpc_verify.bounds.BOUND_FORMS`` at run time).
+        Trigger bound forms certify offers (``stmpc_verify.core.bounds.BOUND_FORMS`` at run time).
     box_base : sequence of float, optional
         Lipschitz box half-widths that ``lipschitz_box_scale`` multiplies (the scenario's or
         the default derived from ``x0``).

@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
-from ..io import atomic_write_json
-from ..scenario import Scenario
-from .executors import make_executor
-from .space import SearchSpace
-from .trial import evaluate
+from stmpc_verify.core.errors import ScenarioError
+from stmpc_verify.core.io import atomic_write_json
+from stmpc_verify.core.scenario import Scenario
+from stmpc_verify.tune.executors import make_executor
+from stmpc_verify.tune.space import SearchSpace
+from stmpc_verify.tune.trial import evaluate
 
 STUDY_NAME = "stmpc-verify-tune"
 DESIGN_OBJECTIVES = (("ocp_solves", "minimize"), ("position_rmse", "minimize"),
@@ -77,8 +77,11 @@ def _box_base(scenario: Scenario) -> list[float] | None:
         return None
     if lp.box_halfwidth is not None:
         return list(lp.box_halfwidth)
-    from ..lipschitz.sets import DEFAULT_HALFWIDTH_FLOOR, DEFAULT_HALFWIDTH_GROWTH
-    from ..problem import build
+    from stmpc_verify.core.problem import build
+    from stmpc_verify.offline.lipschitz.sets import (
+        DEFAULT_HALFWIDTH_FLOOR,
+        DEFAULT_HALFWIDTH_GROWTH,
+    )
 
     pb = build(scenario)
     e0 = pb.error(pb.x0, 0.0)
@@ -87,7 +90,7 @@ def _box_base(scenario: Scenario) -> list[float] | None:
 
 def make_space(scenario: Scenario) -> SearchSpace:
     """The search space of ``scenario`` with the bound forms certify offers now."""
-    from ..bounds import BOUND_FORMS
+    from stmpc_verify.core.bounds import BOUND_FORMS
 
     spec_box = scenario.tune is not None and scenario.tune.lipschitz_box_scale is not None
     return SearchSpace(scenario, tuple(BOUND_FORMS),

@@ -1,7 +1,7 @@
 """One trial, run in a worker: scenario data in, plain result data out (docs/tune.md §3).
 
 ``evaluate`` builds the trial scenario from the user's scenario data and the trial's updates,
-certifies it (``fail_fast=True`` when :func:`stmpc_verify.certify.certify` offers it, so the
+certifies it (``fail_fast=True`` when :func:`stmpc_verify.offline.certify.certify` offers it, so the
 cheap stages decide first), and only for a certified design runs the closed loop from the
 scenario's ``x0`` under its disturbance profile. Nothing unpicklable crosses the process
 boundary: arguments and result are dicts, lists and numbers. Each worker process keeps its
@@ -17,7 +17,7 @@ import time
 from collections import OrderedDict
 from typing import Any
 
-from ..errors import ScenarioError, SolverError
+from stmpc_verify.core.errors import ScenarioError, SolverError
 
 #: Built problems per worker process, keyed on the scenario's sha256.
 _PROBLEMS: OrderedDict[str, Any] = OrderedDict()
@@ -28,7 +28,7 @@ WORST = {"ocp_solves": 1e12, "position_rmse": 1e12, "delta_min": 0.0, "log10_eta
 
 
 def _problem(sc: Any) -> Any:
-    from ..problem import build
+    from stmpc_verify.core.problem import build
 
     key = sc.sha256()
     if key not in _PROBLEMS:
@@ -39,7 +39,7 @@ def _problem(sc: Any) -> Any:
 
 
 def _certify(sc: Any, fail_fast: bool) -> Any:
-    from ..certify import certify
+    from stmpc_verify.offline.certify import certify
 
     params = inspect.signature(certify).parameters
     kw: dict[str, Any] = {}
@@ -76,7 +76,7 @@ def failed_required(cert: Any) -> list[dict[str, Any]]:
 
 
 def _rank(level: str) -> int:
-    from ..certificate import Evidence
+    from stmpc_verify.core.certificate import Evidence
 
     return Evidence(level).rank
 
@@ -98,7 +98,7 @@ def constraint_value(failed: list[dict[str, Any]]) -> float:
 
 def apply_updates(data: dict[str, Any], updates: dict[str, Any]) -> dict[str, Any]:
     """A deep copy of scenario ``data`` with dotted-path ``updates`` (as
-    :meth:`~stmpc_verify.scenario.Scenario.with_updates`, validated once by the caller)."""
+    :meth:`~stmpc_verify.core.scenario.Scenario.with_updates`, validated once by the caller)."""
     out = copy.deepcopy(data)
     for path, value in updates.items():
         node = out
@@ -160,7 +160,7 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
         margins), ``stage_times``, ``verdict``, ``scenario`` and, when feasible,
         ``certificate`` (data); ``error`` for an invalid parameter combination.
     """
-    from ..scenario import scenario_from_data
+    from stmpc_verify.core.scenario import scenario_from_data
 
     t0 = time.perf_counter()
     times: dict[str, float] = {}
@@ -189,7 +189,7 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
     times.update({f"certify.{k}": float(v) for k, v in stage_times.items() if k != "total"})
     res["verdict"] = cert.verdict
     q = cert.quantities
-    from ..design import Design
+    from stmpc_verify.core.design import Design
 
     design = Design.from_data(q["design"]) if "design" in q else None
     res["failed"] = failed_required(cert)
@@ -216,7 +216,7 @@ def evaluate(base: dict[str, Any], updates: dict[str, Any], mode: str) -> dict[s
     if cert.verdict == "certified" and design is not None:
         t1 = time.perf_counter()
         try:
-            from ..simulate import simulate
+            from stmpc_verify.runtime.simulate import simulate
 
             summ = simulate(_problem(sc), design, "stmpc").summary
         except (SolverError, ScenarioError) as exc:

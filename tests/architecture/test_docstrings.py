@@ -11,14 +11,14 @@ import re
 import pytest
 
 #: The public API: the names each module exports in ``__all__``.
-PUBLIC_MODULES = ["stmpc_verify", "stmpc_verify.certify", "stmpc_verify.offline.design",
+PUBLIC_MODULES = ["stmpc_verify", "stmpc_verify.offline.certify", "stmpc_verify.offline.design",
                   "stmpc_verify.tune", "stmpc_verify.evidence"]
 #: Further public names: module -> names (modules without ``__all__``).
 PUBLIC_NAMES = {
-    "stmpc_verify.design": ["Design", "make_design", "wbar_gain", "ConstantEvidence"],
-    "stmpc_verify.simulate": ["simulate"],
-    "stmpc_verify.compare": ["run_compare"],
-    "stmpc_verify.error": ["ErrorFrame"],
+    "stmpc_verify.core.design": ["Design", "make_design", "wbar_gain", "ConstantEvidence"],
+    "stmpc_verify.runtime.simulate": ["simulate"],
+    "stmpc_verify.runtime.compare": ["run_compare"],
+    "stmpc_verify.core.error": ["ErrorFrame"],
 }
 
 

@@ -12,9 +12,8 @@ from pathlib import Path
 import pytest
 import tomli_w
 
-from stmpc_verify.scenario import load_scenario
-
-ROOT = Path(__file__).resolve().parents[2]
+from stmpc_verify.core.scenario import load_scenario
+from tests.paths import ROOT
 
 
 def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:

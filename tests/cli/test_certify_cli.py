@@ -15,17 +15,17 @@ import numpy as np
 import pytest
 import tomli_w
 
-from stmpc_verify.certificate import certificate_verdict, load_certificate
-from stmpc_verify.scenario import load_scenario
+from stmpc_verify.core.certificate import certificate_verdict, load_certificate
+from stmpc_verify.core.scenario import load_scenario
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 COMMITTED = ROOT / "certificates"
 GOLDEN = ROOT / "tests" / "data" / "certify-golden.json"
 
 
 def run_cli(*args: str, cwd: Path = ROOT, timeout: float = 300) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    # the console script's entry point (``python -m stmpc_verify.cli`` would register the
+    # the console script's entry point (``python -m stmpc_verify.cli.app`` would register the
     # plugin subcommands on a second copy of the module)
     code = "import sys; from stmpc_verify.cli import main; sys.exit(main(sys.argv[1:]))"
     return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, env=env,
@@ -143,11 +143,11 @@ def test_the_audit_ships_a_certified_design() -> None:
 def test_scaling_the_certified_region_flips_the_verdict():
     if _certified() is None:
         pytest.fail("no committed certified design")
-    from stmpc_verify.conditions import lyapunov_region
-    from stmpc_verify.design import Design
-    from stmpc_verify.problem import build
-    from stmpc_verify.scenario import scenario_from_data
-    from stmpc_verify.terminal import assumption2_evidence
+    from stmpc_verify.core.design import Design
+    from stmpc_verify.core.problem import build
+    from stmpc_verify.core.scenario import scenario_from_data
+    from stmpc_verify.offline.conditions import lyapunov_region
+    from stmpc_verify.offline.terminal import assumption2_evidence
 
     cert = load_certificate(_certified())
     assert certificate_verdict(cert.checks, cert.quantities["design"]["bound"])[0] \

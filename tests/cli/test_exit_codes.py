@@ -12,10 +12,9 @@ from pathlib import Path
 import pytest
 import tomli_w
 
-from stmpc_verify import bounds
-from stmpc_verify.scenario import ETA_LIMIT, load_scenario
-
-ROOT = Path(__file__).resolve().parents[2]
+from stmpc_verify.core import bounds
+from stmpc_verify.core.scenario import ETA_LIMIT, load_scenario
+from tests.paths import ROOT
 
 BOOM = '''
 def boom(**params):

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import html5lib
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.paths import ROOT
+
 SRC = ROOT / "tests" / "data" / "regulation"
 STAGES = ("problem", "terminal", "lipschitz", "frame", "region", "h5", "theorem1",
           "closed-forms")

@@ -84,8 +84,8 @@ def _write_certificate(path: Path) -> None:
     """A minimal schema-valid certificate for paper-case1 carrying a test design (L = 1.86,
     L_source 'test'), so the run can only show these values if it read the file."""
     from stmpc_verify import load_problem
-    from stmpc_verify.certificate import Certificate, inconclusive_check
-    from tests.controllers.test_controllers import lqr_reference_design
+    from stmpc_verify.core.certificate import Certificate, inconclusive_check
+    from tests.runtime.controllers.test_controllers import lqr_reference_design
 
     pb = load_problem("paper-case1")
     des = lqr_reference_design(pb)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from stmpc_verify.certificate import load_certificate, validate_certificate_data
+from stmpc_verify.core.certificate import load_certificate, validate_certificate_data
 
 from .test_bad_input import run_cli
 

@@ -5,16 +5,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from stmpc_verify.certificate import (
+from stmpc_verify.core.certificate import (
     Certificate,
     certificate_verdict,
     validate_certificate_data,
 )
 from stmpc_verify.evidence.attach import evidence_section
 from stmpc_verify.evidence.falsify import FalsifyResult, Search
-from stmpc_verify.report import render_report
-
-ROOT = Path(__file__).resolve().parents[2]
+from stmpc_verify.offline.report import render_report
+from tests.paths import ROOT
 
 
 def _cert() -> Certificate:
@@ -88,7 +87,7 @@ def test_worst_case_counterexample_renders_with_both_excesses(tmp_path: Path,
     data = c.to_data()
     data.update(evidence=ev)
     validate_certificate_data(data)
-    import stmpc_verify.report as report_mod
+    import stmpc_verify.offline.report as report_mod
 
     monkeypatch.setattr(report_mod, "all_figures", lambda cert, names: {})  # text only
     render_report(Certificate.from_data(data), tmp_path)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stmpc_verify import bounds
-from stmpc_verify.design import Design
+from stmpc_verify.core import bounds
+from stmpc_verify.core.design import Design
 from stmpc_verify.evidence.properties import lemma1_bound
 
 

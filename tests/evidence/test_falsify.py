@@ -66,9 +66,9 @@ def test_bad_input(args: tuple[str, ...], field: str) -> None:
 
 
 def _toy():  # noqa: ANN202
+    from stmpc_verify.core.problem import build
+    from stmpc_verify.core.scenario import load_scenario
     from stmpc_verify.offline.design import design_from_scenario
-    from stmpc_verify.problem import build
-    from stmpc_verify.scenario import load_scenario
 
     sc = load_scenario(TOY)
     pb = build(sc)

@@ -4,20 +4,18 @@ is established are produced; anything else is refused."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from stmpc_verify.certificate import Certificate
-from stmpc_verify.design import Design
+from stmpc_verify.core.certificate import Certificate
+from stmpc_verify.core.design import Design
 from stmpc_verify.evidence.perturb import (
     PerturbationRefused,
     perturbation_strategy,
     perturbed_design,
 )
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.paths import ROOT
 
 
 def _cert(name: str = "paper-case1-tuned") -> Certificate:

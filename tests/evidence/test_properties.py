@@ -9,7 +9,7 @@ import pytest
 from stmpc_verify.evidence import signals
 from stmpc_verify.evidence.properties import TOL, check_run, constraint10_margin
 from stmpc_verify.evidence.run import run_example
-from stmpc_verify.simulate import simulate
+from stmpc_verify.runtime.simulate import simulate
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-import stmpc_verify.bounds as bounds_mod
+import stmpc_verify.core.bounds as bounds_mod
 from stmpc_verify.evidence.falsify import falsify, replay, write_results
 from stmpc_verify.evidence.worst_case import initial_states, worst_case_search
 from tests.variants import design_variant

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from stmpc_verify.conditions import operating_set_containment
-from stmpc_verify.design import Design
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.problem import build
+from stmpc_verify.core.scenario import load_scenario
+from stmpc_verify.offline.conditions import operating_set_containment
 from stmpc_verify.offline.reach import (
     alpha_rule,
     ellipsoid_box,
@@ -24,11 +25,9 @@ from stmpc_verify.offline.reach import (
     reach_variant,
     x0_in_box,
 )
-from stmpc_verify.problem import build
-from stmpc_verify.scenario import load_scenario
+from tests.paths import ROOT
 
 BASE = "paper-case1-reach"
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

@@ -4,13 +4,12 @@ certified design is the session fixture ``toy`` of ``tests/conftest.py``)."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
-from stmpc_verify.design import Design
-from stmpc_verify.problem import build
-from stmpc_verify.scenario import scenario_from_data
+from stmpc_verify.core.design import Design
+from stmpc_verify.core.problem import build
+from stmpc_verify.core.scenario import scenario_from_data
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 #: Shipped certified AUV designs (starting on the reference their runs solve no OCP, so the
 #: strategies start them outside X_r).
 AUV_CERTIFIED = ("paper-case1-tuned", "paper-case2-tuned")

@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, find, settings
 
-import stmpc_verify.bounds as bounds_mod
-import stmpc_verify.controllers.base as base_mod
-import stmpc_verify.controllers.stmpc as stmpc_mod
-import stmpc_verify.ocp.core as core_mod
+import stmpc_verify.core.bounds as bounds_mod
+import stmpc_verify.core.ocp.core as core_mod
+import stmpc_verify.runtime.controllers.base as base_mod
+import stmpc_verify.runtime.controllers.stmpc as stmpc_mod
+from stmpc_verify.core.ocp import OCP
 from stmpc_verify.evidence.falsify import precondition_holds
 from stmpc_verify.evidence.run import run_example
 from stmpc_verify.evidence.strategies import Space, example_strategy
-from stmpc_verify.ocp import OCP
 from tests.variants import design_variant
 
 #: Run lengths: P1/P2 need the first plan (T = 1 s); P5 needs the terminal phase only.

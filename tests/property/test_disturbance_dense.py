@@ -12,8 +12,8 @@ import pytest
 from hypothesis import find, settings
 from hypothesis import strategies as st
 
-from stmpc_verify.disturbance import Disturbance
-from stmpc_verify.models import falcon
+from stmpc_verify.core.disturbance import Disturbance
+from stmpc_verify.core.models import falcon
 
 G_FALCON = falcon().G
 G_OTHER = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.3], [0.2, 2.0]])

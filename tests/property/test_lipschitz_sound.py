@@ -16,7 +16,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from stmpc_verify import load_problem
-from stmpc_verify.lipschitz import lipschitz_constants
+from stmpc_verify.offline.lipschitz import lipschitz_constants
 
 
 @pytest.fixture(scope="module")

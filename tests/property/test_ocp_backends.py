@@ -22,8 +22,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from stmpc_verify import load_problem
-from stmpc_verify.design import make_design
-from stmpc_verify.ocp import get_ocp
+from stmpc_verify.core.design import make_design
+from stmpc_verify.core.ocp import get_ocp
 from tests.oracles import model_jacobians
 
 #: Half-widths of the drawn error: x, y (m), psi (rad), u, v (m/s), r (rad/s).
@@ -65,7 +65,7 @@ def assert_agree(sol, ref) -> None:
 def test_a_broken_backend_fails_the_agreement_check():
     """The property above must be able to fail: a fast solve stopped after one SQP iteration
     (not converged, its fallback off) is not IPOPT's solution."""
-    from stmpc_verify.ocp import OCP
+    from stmpc_verify.core.ocp import OCP
 
     pb, des = _setup()
     x0 = pb.reference.state(1.0) + SCALE * 0.5

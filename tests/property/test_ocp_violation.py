@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stmpc_verify.ocp import OCP
+from stmpc_verify.core.ocp import OCP
 
 
 def _f(x: np.ndarray, u: np.ndarray, c: float) -> np.ndarray:

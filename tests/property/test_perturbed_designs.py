@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from stmpc_verify.certificate import Certificate
+from stmpc_verify.core.certificate import Certificate
 from stmpc_verify.evidence.falsify import operating_box, precondition_holds
 from stmpc_verify.evidence.perturb import perturbation_strategy
 from stmpc_verify.evidence.run import run_example

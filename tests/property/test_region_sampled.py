@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import stmpc_verify.terminal.region as region
-from stmpc_verify.terminal.system import terminal_system
+import stmpc_verify.offline.terminal.region as region
+from stmpc_verify.offline.terminal.system import terminal_system
 
 from .conftest import auv_design
 

@@ -4,12 +4,13 @@ matrix functions whose crossing is known in closed form."""
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-_PATH = Path(__file__).resolve().parents[2] / "scripts" / "a2_direction_free.py"
+from tests.paths import ROOT
+
+_PATH = ROOT / "scripts" / "a2_direction_free.py"
 _SPEC = importlib.util.spec_from_file_location("a2_direction_free", _PATH)
 a2 = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(a2)

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from stmpc_verify import cli
-from stmpc_verify.scenario import load_scenario
+from stmpc_verify.core.scenario import load_scenario
 from tests.cli.test_bad_input import ROOT, run_cli
 
 TOY = "tests/data/toy-tune.toml"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from stmpc_verify.scenario import load_scenario
+from stmpc_verify.core.scenario import load_scenario
 from stmpc_verify.tune import run_tune
 from stmpc_verify.tune.outputs import trial_rows
 

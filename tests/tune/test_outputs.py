@@ -62,7 +62,7 @@ def test_constraint_is_zero_only_without_failures() -> None:
 
 
 def _check(cid: str, verdict: str, note: str = "", margin: float | None = None):  # noqa: ANN202
-    from stmpc_verify.certificate import Evidence
+    from stmpc_verify.core.certificate import Evidence
 
     return SimpleNamespace(id=cid, verdict=verdict, note=note, margin=margin, value=None,
                            threshold=None, sense="<=", evidence=Evidence.SOUND)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from stmpc_verify.errors import ScenarioError
-from stmpc_verify.scenario import load_scenario, scenario_from_data
+from stmpc_verify.core.errors import ScenarioError
+from stmpc_verify.core.scenario import load_scenario, scenario_from_data
 from stmpc_verify.tune.space import SearchSpace
 from stmpc_verify.tune.trial import apply_updates
 

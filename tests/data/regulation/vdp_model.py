@@ -11,7 +11,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from stmpc_verify.models import Model
+from stmpc_verify.core.models import Model
 
 
 def vdp(mu: float = 0.5, u_max: float = 2.0) -> Model:

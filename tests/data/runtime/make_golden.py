@@ -1,6 +1,6 @@
 """Write ``paper-case1-reach-4s.json``: the 4 s ``stmpc`` log of ``paper-case1-reach`` as the
 runtime produced it *before* the block integration of the closed loop (commit f174bbc), for
-``tests/test_simulate_blocks.py``.  Run once from that commit; kept for provenance::
+``tests/runtime/test_simulate_blocks.py``.  Run once from that commit; kept for provenance::
 
     python tests/data/runtime/make_golden.py tests/data/runtime/paper-case1-reach-4s.json
 """
@@ -14,9 +14,9 @@ import sys
 import numpy as np
 
 from stmpc_verify import load_problem
-from stmpc_verify.io import to_jsonable
-from stmpc_verify.runtime_cli import load_design
-from stmpc_verify.simulate import simulate
+from stmpc_verify.cli.common import load_design
+from stmpc_verify.core.io import to_jsonable
+from stmpc_verify.runtime.simulate import simulate
 
 
 def main(out: str) -> None:
