@@ -190,12 +190,10 @@ def h5_holds(problem: Problem, design: Design, seed: int) -> tuple[bool, dict[st
     (bool, dict)
         Verdict ``holds`` and the check's data (feasible starts, slack).
     """
-    from stmpc_verify.offline.certify.common import StageData, seeds
+    from stmpc_verify.offline.certify.common import seeds
     from stmpc_verify.offline.certify.h5_stage import h5_checks
 
-    data = StageData()
-    h5_checks(problem, design, seeds(seed, 3)[1], data)
-    chk = data.checks[-1]
+    chk = h5_checks(problem, design, seeds(seed, 3)[1]).checks[-1]
     return chk.verdict == "holds", {"value": chk.value, "data": chk.data}
 
 

@@ -4,6 +4,7 @@ Lemma 2, Assumption 3, H1-H3, Theorem 1) and the certificate's quantities."""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -11,35 +12,55 @@ import numpy as np
 from stmpc_verify.core.certificate import Check, Evidence, inconclusive_check
 from stmpc_verify.core.design import Design
 from stmpc_verify.core.problem import Problem
-from stmpc_verify.offline.certify.common import StageData, finite_or_none
+from stmpc_verify.offline.certify.common import finite_or_none
+from stmpc_verify.offline.certify.results import ClosedFormStage, FrameConstants
 from stmpc_verify.offline.conditions import ClosedFormInputs, closed_form_checks, delta_min_readings
 
 
-def closed_forms(problem: Problem, design: Design, fc: dict[str, Any],
-                 lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
-    """Evaluate every closed-form check of ``design`` into ``data`` and return their inputs."""
-    inp = closed_form_inputs(problem, design, fc, lhs, data)
+def closed_forms(problem: Problem, design: Design, fc: FrameConstants,
+                 lhs: Mapping[str, Any], mu_label: str = "") -> ClosedFormStage:
+    """Stage ``closed-forms``: every closed-form check of ``design`` and their inputs
+    (``quantities.closed_form_inputs``).
+
+    Parameters
+    ----------
+    problem, design : Problem, Design
+    fc : FrameConstants
+    lhs : Mapping
+        Theorem 1's left side (or the reason it is missing).
+    mu_label : str
+        Label of ``mu`` (``lognorm`` form).
+
+    Returns
+    -------
+    ClosedFormStage
+
+    Raises
+    ------
+    OverflowError
+        ``e^{g T}`` past the double range (:func:`overflow_inputs` then records the inputs).
+    """
+    inp = closed_form_inputs(problem, design, fc, lhs, mu_label)
     checks = closed_form_checks(inp)
     if problem.scenario.trigger.threshold == "time-varying":
         checks = [_not_for_time_varying(c) for c in checks]
-    data.checks.extend(checks)
-    data.quantities["closed_form_inputs"] = _inp_data(inp)
-    return inp
+    return ClosedFormStage(checks=checks, inputs=inp,
+                           quantities={"closed_form_inputs": _inp_data(inp)})
 
 
-def closed_form_inputs(problem: Problem, design: Design, fc: dict[str, Any],
-                       lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
+def closed_form_inputs(problem: Problem, design: Design, fc: FrameConstants,
+                       lhs: Mapping[str, Any], mu_label: str = "") -> ClosedFormInputs:
     """The inputs of the closed-form checks (no check is evaluated).
 
     Parameters
     ----------
     problem, design : Problem, Design
-    fc : dict
+    fc : FrameConstants
         The frame constants of the certify pipeline (``lam_max_P``, ``lam_min_P``, ...).
-    lhs : dict
+    lhs : Mapping
         Theorem 1's left side (or the reason it is missing).
-    data : StageData
-        Supplies the recorded Lipschitz quantities (labels of ``L`` and ``mu``).
+    mu_label : str
+        Label of ``mu`` (``lognorm`` form).
 
     Returns
     -------
@@ -48,35 +69,34 @@ def closed_form_inputs(problem: Problem, design: Design, fc: dict[str, Any],
     return ClosedFormInputs(
         r=design.r, d=design.d, T=problem.T, eta=design.eta, L=design.L,
         L_label=design.L_source, L_evidence=Evidence(design.L_evidence.check_level),
-        lam_max_P=fc["lam_max_P"], lam_min_P=fc["lam_min_P"],
-        lam_min_Q=fc["lam_min_Q"], lam_max_Q=fc["lam_max_Q"], c_star=fc["c_star"],
-        lam_max_QP=fc["lam_max_QP"], wbar_unit=fc["wbar_unit"], wneed_unit=fc["wneed_unit"],
+        lam_max_P=fc.lam_max_P, lam_min_P=fc.lam_min_P,
+        lam_min_Q=fc.lam_min_Q, lam_max_Q=fc.lam_max_Q, c_star=fc.c_star,
+        lam_max_QP=fc.lam_max_QP, wbar_unit=fc.wbar_unit, wneed_unit=fc.wneed_unit,
         bound=design.bound, lhs_taus=lhs.get("taus"), lhs=lhs.get("lhs"),
         lhs_samples=lhs.get("solved"), lhs_seed=lhs.get("seed"),
         lhs_reason=lhs.get("reason", ""), delta_s=problem.scenario.trigger.sampling_period,
         mu=design.mu,
-        mu_label=str(data.quantities.get("lipschitz", {}).get("used_mu", {}).get("source", "")),
+        mu_label=str(mu_label),
         mu_evidence=(None if design.mu_evidence is None
                      else Evidence(design.mu_evidence.check_level)))
 
 
-def overflow_inputs(problem: Problem, design: Design, fc: dict[str, Any],
-                    lhs: dict[str, Any], data: StageData) -> ClosedFormInputs:
-    """The inputs of closed forms that overflowed (:func:`overflow_reason`), recorded in
-    ``data`` without any check.
+def overflow_inputs(problem: Problem, design: Design, fc: FrameConstants,
+                    lhs: Mapping[str, Any], mu_label: str = "") -> ClosedFormStage:
+    """The inputs of closed forms that overflowed (:func:`overflow_reason`), recorded without
+    any check.
 
     Parameters
     ----------
-    problem, design, fc, lhs, data
-        As for :func:`closed_form_inputs`; ``data.quantities["closed_form_inputs"]`` is set.
+    problem, design, fc, lhs, mu_label
+        As for :func:`closed_forms`.
 
     Returns
     -------
-    ClosedFormInputs
+    ClosedFormStage
     """
-    inp = closed_form_inputs(problem, design, fc, lhs, data)
-    data.quantities["closed_form_inputs"] = _inp_data(inp)
-    return inp
+    inp = closed_form_inputs(problem, design, fc, lhs, mu_label)
+    return ClosedFormStage(inputs=inp, quantities={"closed_form_inputs": _inp_data(inp)})
 
 
 #: Prefix of the reason given to the closed-form checks whose arithmetic left the double range.
@@ -166,7 +186,9 @@ def x0_error_P(problem: Problem, design: Design) -> float:
 
 
 def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
-                data: StageData) -> dict[str, Any]:
+                stage_quantities: Mapping[str, Any]) -> dict[str, Any]:
+    """The certificate's quantities: the design's own and the closed forms' (``delta_min`` per
+    reading), then every stage's (``stage_quantities``)."""
     try:
         dms: dict[str, float | None] = dict(delta_min_readings(inp))
     except OverflowError:   # e^{L T} past the double range: not computed (overflow_reason)
@@ -190,5 +212,5 @@ def quantities(problem: Problem, design: Design, inp: ClosedFormInputs,
                       for k, v in dms.items()},
         "design": design.to_data(),
     }
-    q.update(data.quantities)
+    q.update(stage_quantities)
     return q

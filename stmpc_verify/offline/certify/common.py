@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from stmpc_verify.core.certificate import Check
 
 #: Packages whose versions every certificate records.
 VERSIONED = ("numpy", "scipy", "casadi", "cvxpy", "control", "clarabel", "scs", "pydantic",
@@ -27,16 +24,6 @@ TIME_GRID = 2001
 
 #: Smallest disturbance bound the eta_max search considers (below it: "no eta").
 ETA_FLOOR = 1e-120
-
-
-# -- results of the stages --------------------------------------------------------------------
-@dataclass
-class StageData:
-    """What the stages hand to the certificate (plain data)."""
-
-    checks: list[Check] = field(default_factory=list)
-    quantities: dict[str, Any] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
 
 
 def rounded(a: Any, sig: int = 5) -> Any:

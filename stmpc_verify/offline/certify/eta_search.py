@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -13,8 +13,9 @@ from stmpc_verify.core.bisect import geometric_bisect
 from stmpc_verify.core.certificate import Check, Evidence, required_checks
 from stmpc_verify.core.design import Design
 from stmpc_verify.core.problem import Problem
-from stmpc_verify.offline.certify.common import ETA_FLOOR, MAP_ETA, MAP_R, StageData, rounded
+from stmpc_verify.offline.certify.common import ETA_FLOOR, MAP_ETA, MAP_R, rounded
 from stmpc_verify.offline.certify.region_stage import h4_check
+from stmpc_verify.offline.certify.results import FrameConstants, StageResult
 from stmpc_verify.offline.conditions import ClosedFormInputs, closed_form_checks, delta_min_readings
 
 # -- stage 7: closed forms, eta_max, (r, eta) map ------------------------------------------------
@@ -117,13 +118,34 @@ def rmap(inp: ClosedFormInputs, *, h4: Callable[[float], bool],
                       for k, v in masks.items()}}
 
 
-def eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: ClosedFormInputs,
-                 data: StageData, region_r: dict[str, float | None]) -> None:
+def eta_and_map(problem: Problem, design: Design, fc: FrameConstants, inp: ClosedFormInputs,
+                checks: list[Check], region_r: Mapping[str, float | None]) -> StageResult:
+    """``eta_max`` (bisection of the closed forms; none while a required check that does not
+    depend on eta fails or L's evidence is below the worst-case search), ``eta_max`` per check,
+    the ``delta_min`` curve against eta and the ``(r, eta)`` map.
+
+    Parameters
+    ----------
+    problem, design : Problem, Design
+    fc : FrameConstants
+    inp : ClosedFormInputs
+    checks : list of Check
+        Every check evaluated so far (the eta-independent required ones block ``eta_max``).
+    region_r : Mapping
+        The largest radius per evidence level of Assumption 2 (for the map).
+
+    Returns
+    -------
+    StageResult
+        Its quantities: ``eta_max``, ``eta_max_closed_form``, ``eta_max_per_check``,
+        ``eta_max_blockers``, ``delta_min_curve``, ``rmap``.
+    """
     ids = _eta_required(design.bound)
     eta_cf = eta_max_closed_form(inp, ids)
     per_check = {cid: eta_max_closed_form(inp, [cid]) for cid in ids}
     req = required_checks(design.bound)
-    by = {c.id: c for c in data.checks}
+    by = {c.id: c for c in checks}
+    q: dict[str, Any] = {}
     blockers = [cid for cid in req if cid not in ids and not (
         cid in by and by[cid].verdict == "holds" and by[cid].evidence.rank >= req[cid].rank)]
     weak_L = inp.growth_evidence.rank < Evidence.WORST_CASE.rank
@@ -131,18 +153,18 @@ def eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: Close
         blockers.append("L evidence below worst-case-search (closed forms not certified)")
     finite = [v for v in [eta_cf, *per_check.values()] if v is not None and math.isfinite(v)]
     eta_cf_data = None if eta_cf is None or not math.isfinite(eta_cf) else eta_cf
-    data.quantities["eta_max"] = None if (blockers or eta_cf_data is None) else eta_cf_data
-    data.quantities["eta_max_closed_form"] = eta_cf_data
-    data.quantities["eta_max_per_check"] = {
+    q["eta_max"] = None if (blockers or eta_cf_data is None) else eta_cf_data
+    q["eta_max_closed_form"] = eta_cf_data
+    q["eta_max_per_check"] = {
         k: (None if v is None else (v if math.isfinite(v) else "unbounded"))
         for k, v in per_check.items()}
-    data.quantities["eta_max_blockers"] = blockers
+    q["eta_max_blockers"] = blockers
     # delta_min against eta (for the figure): from below the smallest limit to above eta
     e_lo = min([design.eta] * (design.eta > 0) + finite or [1e-3]) / 30
     e_hi = max([design.eta] + finite) * 30
     etas = np.logspace(math.log10(e_lo), math.log10(max(e_hi, 1e3 * e_lo)), 80)
     curves = [delta_min_readings(inp.at(eta=float(e))) for e in etas]
-    data.quantities["delta_min_curve"] = {
+    q["delta_min_curve"] = {
         "eta": rounded(etas, 8),
         **{k: rounded([c[k] for c in curves], 6)
            for k in curves[0]}}
@@ -161,7 +183,8 @@ def eta_and_map(problem: Problem, design: Design, fc: dict[str, Any], inp: Close
     def a2(r: float) -> bool:
         return bool(r_ok) and r <= min(r_ok)
 
-    data.quantities["rmap"] = rmap(inp, h4=h4, a2=a2, r_grid=r_grid, eta_grid=eta_grid)
+    q["rmap"] = rmap(inp, h4=h4, a2=a2, r_grid=r_grid, eta_grid=eta_grid)
+    return StageResult(quantities=q)
 
 
 def with_r(problem: Problem, design: Design, r: float) -> Design:

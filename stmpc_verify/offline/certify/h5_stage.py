@@ -23,7 +23,7 @@ import numpy as np
 from stmpc_verify.core.design import Design
 from stmpc_verify.core.errors import SolverError
 from stmpc_verify.core.problem import Problem
-from stmpc_verify.offline.certify.common import StageData
+from stmpc_verify.offline.certify.results import StageResult
 from stmpc_verify.offline.conditions import h5_initial_feasibility
 
 #: OCP backend of the H5 multi-start (docs/perf.md §4).
@@ -35,8 +35,47 @@ H5_TOL = 1e-6
 
 
 # -- stage 5: H5 ---------------------------------------------------------------------------
-def h5_checks(problem: Problem, design: Design, seed: int, data: StageData) -> None:
+def h5_stage(problem: Problem, design: Design, seed: int) -> StageResult:
+    """Stage ``h5``: :func:`h5_checks`; an OCP engine that fails leaves H5 ``inconclusive``
+    with the reason (a note says so).
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    seed : int
+        Seed of the perturbed warm starts.
+
+    Returns
+    -------
+    StageResult
+    """
+    try:
+        return h5_checks(problem, design, seed)
+    except (SolverError, ImportError) as exc:
+        return StageResult(checks=[h5_initial_feasibility(starts=[], slack=None,
+                                                          reason=f"OCP error: {exc!r}")],
+                           notes=[f"H5 stage failed: {exc!r}"])
+
+
+def h5_checks(problem: Problem, design: Design, seed: int) -> StageResult:
+    """H5 at ``x0``: the hard OCP from ``solver.starts`` seeded starts (the first cold), the
+    soft OCP's slack when none is feasible, and one hard start from the soft optimum when that
+    slack is within tolerance; the check and ``quantities.h5_starts`` (``h5_soft``).
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    seed : int
+
+    Returns
+    -------
+    StageResult
+    """
     from stmpc_verify.core.ocp import OCPSolution, get_ocp
+
+    quantities: dict = {}
 
     sc = problem.scenario
     backend = H5_BACKEND
@@ -68,7 +107,7 @@ def h5_checks(problem: Problem, design: Design, seed: int, data: StageData) -> N
         soft = get_ocp(problem, design, backend=backend, soft=True)
         ssol = soft.solve(x0, 0.0)
         slack = float(ssol.slack) if ssol.success else None
-        data.quantities["h5_soft"] = {"success": bool(ssol.success), "status": ssol.status,
+        quantities["h5_soft"] = {"success": bool(ssol.success), "status": ssol.status,
                                       "backend": ssol.backend,
                                       "slack": float(ssol.slack),
                                       "slacks": np.asarray(ssol.slacks, float).tolist()}
@@ -82,6 +121,6 @@ def h5_checks(problem: Problem, design: Design, seed: int, data: StageData) -> N
             except SolverError as exc:
                 starts.append({"success": False, "status": f"error: {exc}", "warm": "soft",
                                "violation": math.inf})
-    data.quantities["h5_starts"] = starts
-    data.checks.append(h5_initial_feasibility(starts=starts, slack=slack, tol=H5_TOL,
-                                              seed=seed))
+    quantities["h5_starts"] = starts
+    return StageResult(checks=[h5_initial_feasibility(starts=starts, slack=slack, tol=H5_TOL,
+                                                      seed=seed)], quantities=quantities)

@@ -10,10 +10,11 @@ from typing import Any
 import numpy as np
 
 from stmpc_verify.core.certificate import Check
-from stmpc_verify.core.design import ConstantEvidence, Design
+from stmpc_verify.core.design import Design
 from stmpc_verify.core.errors import ScenarioError
 from stmpc_verify.core.problem import Problem
-from stmpc_verify.offline.certify.common import StageData, rounded
+from stmpc_verify.offline.certify.common import rounded
+from stmpc_verify.offline.certify.results import LipschitzStage, StageResult
 from stmpc_verify.offline.conditions import (
     lipschitz_paper_value,
     lipschitz_validity,
@@ -26,16 +27,23 @@ from stmpc_verify.offline.design import paper_constant
 
 
 # -- stage 3: Lipschitz -----------------------------------------------------------------------
-def lipschitz_report(problem: Problem, term: Any, seed: int, data: StageData
-                     ) -> tuple[float, ConstantEvidence, str, Any]:
+def lipschitz_report(problem: Problem, term: Any, seed: int) -> LipschitzStage:
     """Compute the Lipschitz report of ``term.P`` in ``term.frame`` and the trigger's ``L``
-    from it (the paper's value when ``lipschitz.use = "paper"``); record the quantities and
-    the validity checks in ``data``.
+    from it (the paper's value when ``lipschitz.use = "paper"``), with the validity checks and
+    ``quantities.lipschitz``.
+
+    Parameters
+    ----------
+    problem : Problem
+    term : TerminalResult
+        The terminal ingredients (``P``, ``frame``).
+    seed : int
+        Seed of the sampled and extreme-value estimates.
 
     Returns
     -------
-    (float, ConstantEvidence, str, LipschitzReport)
-        ``L``, its evidence, its label, and the report.
+    LipschitzStage
+        ``L``, its evidence and label, the report, and for the ``lognorm`` form ``mu``.
     """
     from stmpc_verify.offline.lipschitz import lipschitz_constants, trigger_constant_from_report
 
@@ -59,34 +67,37 @@ def lipschitz_report(problem: Problem, term: Any, seed: int, data: StageData
     step = max(1, len(prof["t"]) // 200)
     lip["profile"] = {k: rounded(v[::step], 6) for k, v in prof.items()}
     lip["report"] = {"timings": rep.timings, "notes": rep.notes}
-    data.quantities["lipschitz"] = lip
     smp = rep.get("LP", "sampled", "set")
     snd = rep.get("LP", "sound", "set")
-    data.checks.append(lipschitz_validity(L=L, source=source, sampled_max=smp.value,
-                                          sound=snd.value, samples=smp.samples,
-                                          seed=smp.seed))
+    checks = [lipschitz_validity(L=L, source=source, sampled_max=smp.value, sound=snd.value,
+                                 samples=smp.samples, seed=smp.seed)]
+    mu = mu_ev = None
+    mu_src = ""
     if sc.trigger.bound == "lognorm":
-        _lognorm_checks(problem, rep, term.frame, data)
+        mu, mu_ev, mu_src, check = _lognorm(problem, rep, term.frame)
+        lip["used_mu"] = {"value": mu, "source": mu_src, "evidence": mu_ev}
+        checks.append(check)
     if sc.lipschitz.paper_value is not None:
-        data.checks.append(lipschitz_paper_value(l_f=float(sc.lipschitz.paper_value),
-                                                 sampled_max=smp.value, sound=snd.value))
-    return L, ev, source, rep
+        checks.append(lipschitz_paper_value(l_f=float(sc.lipschitz.paper_value),
+                                            sampled_max=smp.value, sound=snd.value))
+    return LipschitzStage(checks=checks, quantities={"lipschitz": lip}, L=L, evidence=ev,
+                          source=source, report=rep, mu=mu, mu_evidence=mu_ev,
+                          mu_source=mu_src)
 
 
-def _lognorm_checks(problem: Problem, rep: Any, frame: str, data: StageData) -> None:
-    """``mu`` of the ``lognorm`` form (docs/bound-forms.md §1) and its check (C1); recorded
-    as ``quantities.lipschitz.used_mu`` (read by the design assembly)."""
+def _lognorm(problem: Problem, rep: Any, frame: str) -> tuple[float, str, str, Check]:
+    """``mu`` of the ``lognorm`` form (docs/bound-forms.md §1), its evidence level and label,
+    and its check (C1)."""
     from stmpc_verify.offline.lipschitz import lognorm_from_report
 
     if problem.scenario.lipschitz.use == "paper":
         raise ScenarioError("trigger.bound", "'lognorm' needs a computed mu; the paper gives "
                             "none (set lipschitz.use = 'computed')")
     mu, ev, src = lognorm_from_report(rep, frame)
-    data.quantities["lipschitz"]["used_mu"] = {"value": mu, "source": src,
-                                               "evidence": ev.value}
     smp, snd = rep.get("mu", "sampled", "set"), rep.get("mu", "sound", "set")
-    data.checks.append(lognorm_validity(mu=mu, source=src, sampled_max=smp.value,
-                                        sound=snd.value, samples=smp.samples, seed=smp.seed))
+    return mu, ev.value, src, lognorm_validity(mu=mu, source=src, sampled_max=smp.value,
+                                               sound=snd.value, samples=smp.samples,
+                                               seed=smp.seed)
 
 
 def segment_check(rep: Any, set_check: Check) -> Check:
@@ -128,3 +139,24 @@ def set_containment(problem: Problem, design: Design, rep: Any) -> Check:
     return operating_set_containment(
         P=design.P, frames=frames, rho=reachable_radius(design.r, design.d, problem.N),
         lower=lower, upper=upper, centers=centers, x0_point=point, times=times)
+
+
+def set_checks(problem: Problem, design: Design, rep: Any) -> StageResult:
+    """``lipschitz.set`` and, for the ``lognorm`` form, ``lipschitz.segment`` of ``design``.
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    rep : LipschitzReport
+        The report of the ``lipschitz`` stage.
+
+    Returns
+    -------
+    StageResult
+    """
+    contained = set_containment(problem, design, rep)
+    checks = [contained]
+    if design.bound == "lognorm":
+        checks.append(segment_check(rep, contained))
+    return StageResult(checks=checks)

@@ -33,11 +33,12 @@ from pathlib import Path
 from stmpc_verify.core.certificate import (
     CERTIFICATE_SCHEMA,
     Certificate,
+    Check,
     certificate_verdict,
     inconclusive_check,
     required_checks,
 )
-from stmpc_verify.core.errors import ScenarioError, SolverError
+from stmpc_verify.core.errors import ScenarioError
 from stmpc_verify.core.problem import build
 from stmpc_verify.core.scenario import Scenario, load_scenario
 from stmpc_verify.core.stages import ProgressCallback
@@ -49,26 +50,18 @@ from stmpc_verify.offline.certify.closed_forms import (
     overflow_reason,
     quantities,
 )
-from stmpc_verify.offline.certify.common import THEOREM1_SAMPLES, VERSIONED, StageData, seeds
+from stmpc_verify.offline.certify.common import THEOREM1_SAMPLES, VERSIONED, seeds
 from stmpc_verify.offline.certify.eta_search import eta_and_map
-from stmpc_verify.offline.certify.h5_stage import h5_checks
-from stmpc_verify.offline.certify.lipschitz_stage import (
-    lipschitz_report,
-    segment_check,
-    set_containment,
-)
-from stmpc_verify.offline.certify.region_stage import h4_check, region_checks, structural_check
+from stmpc_verify.offline.certify.h5_stage import h5_stage
+from stmpc_verify.offline.certify.lipschitz_stage import lipschitz_report, set_checks
+from stmpc_verify.offline.certify.region_stage import region_stage
+from stmpc_verify.offline.certify.results import ClosedFormStage, StageResult, merged
 from stmpc_verify.offline.certify.terminal_stage import (
     frame_constants,
     sdp_settings,
     terminal_ingredients,
 )
-from stmpc_verify.offline.certify.theorem1_stage import theorem1_lhs
-from stmpc_verify.offline.conditions import (
-    ClosedFormInputs,
-    h5_initial_feasibility,
-    lyapunov_region,
-)
+from stmpc_verify.offline.certify.theorem1_stage import theorem1_stage
 from stmpc_verify.offline.design import design_from_terminal
 
 
@@ -84,8 +77,8 @@ def versions() -> dict[str, str]:
 
 
 #: ``progress(stage, text, seconds)``: ``seconds`` is ``None`` when the stage starts (the
-#: timer is :class:`stmpc_verify.core.stages.Stages`, the display :class:`~stmpc_verify.core.stages.
-#: Progress`).
+#: timer is :class:`stmpc_verify.core.stages.Stages`, the display
+#: :class:`~stmpc_verify.cli.progress.Progress`).
 ProgressFn = ProgressCallback
 
 FAIL_FAST_REASON = "not computed: fail-fast (an earlier stage failed a required check)"
@@ -95,31 +88,39 @@ class _FailFast(Exception):
     """Raised inside the pipeline to stop after a stage that failed a required check."""
 
 
-def _required_failed(data: StageData, bound: str) -> list[str]:
+def _required_failed(checks: list[Check], bound: str) -> list[str]:
     req = required_checks(bound)
-    return [c.id for c in data.checks if c.id in req and c.verdict == "fails"]
+    return [c.id for c in checks if c.id in req and c.verdict == "fails"]
 
 
-def _no_eta_max(data: StageData, blocker: str) -> None:
-    """No ``eta_max`` was computed (fail-fast, overflow): the quantities say why."""
-    data.quantities.update({"eta_max": None, "eta_max_closed_form": None,
-                            "eta_max_per_check": {}, "eta_max_blockers": [blocker]})
+def _no_eta_max(blocker: str) -> dict[str, object]:
+    """No ``eta_max`` was computed (fail-fast, overflow): the quantities that say why."""
+    return {"eta_max": None, "eta_max_closed_form": None, "eta_max_per_check": {},
+            "eta_max_blockers": [blocker]}
 
 
-def _not_evaluated(data: StageData, bound: str, reason: str) -> None:
-    """Every required check the pipeline did not reach becomes ``inconclusive`` with
-    ``reason`` (never ``holds``)."""
-    done = {c.id for c in data.checks}
-    for cid in required_checks(bound):
-        if cid not in done:
-            data.checks.append(inconclusive_check(
-                id=cid, condition=cid, form="toolkit", title=cid, equation="",
-                formula="", sense="<=", method="not evaluated", reason=reason))
+def _not_evaluated(checks: list[Check], bound: str, reason: str) -> StageResult:
+    """Every required check the pipeline did not reach, ``inconclusive`` with ``reason``
+    (never ``holds``)."""
+    done = {c.id for c in checks}
+    return StageResult(checks=[inconclusive_check(
+        id=cid, condition=cid, form="toolkit", title=cid, equation="", formula="", sense="<=",
+        method="not evaluated", reason=reason) for cid in required_checks(bound)
+        if cid not in done])
+
+
+def _without_theorem1(stage: StageResult) -> StageResult:
+    """A closed-forms probe's checks without the Theorem-1 ones (the probe has no OCP)."""
+    return StageResult(checks=[c for c in stage.checks if not c.id.startswith("theorem1")])
 
 
 def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             fail_fast: bool = False, progress: ProgressFn | None = None) -> Certificate:
     """Certify a scenario: run every stage, evaluate every check, decide the verdict.
+
+    Each stage is a function from typed inputs to a frozen result
+    (:mod:`stmpc_verify.offline.certify.results`); the certificate carries the checks,
+    quantities and notes of the stages in order.
 
     Parameters
     ----------
@@ -152,42 +153,44 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
         sc = sc.with_updates({"seed": int(seed)})
     seed = sc.seed
     s_region, s_h5, s_thm = seeds(seed, 3)
-    data = StageData()
-    design = None
-    inp = probe_inp = fc = None
-    probe = StageData()
     bound = sc.trigger.bound
-
-    def gate() -> None:
-        if fail_fast and _required_failed(data, bound):
-            raise _FailFast
-
+    results: list[StageResult] = []
+    extra: dict[str, object] = {}       # quantities that override the stages' (no eta_max)
+    notes: list[str] = []
+    design = fc = term = None
+    inp = probe = None
     overflow: list[str] = []
 
-    def guarded(into: StageData) -> ClosedFormInputs:
-        """The probe's closed forms; past the double range only their inputs (the reason in
-        ``overflow``)."""
+    def checks_so_far() -> list[Check]:
+        return merged(results)[0]
+
+    def gate() -> None:
+        if fail_fast and _required_failed(checks_so_far(), bound):
+            raise _FailFast
+
+    def probe_closed_forms() -> ClosedFormStage:
+        """The closed forms before the OCP stages; past the double range only their inputs
+        (the reason in ``overflow``)."""
+        mu_label = lip.mu_source
         try:
-            return closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON}, into)
+            return closed_forms(problem, design, fc, {"reason": FAIL_FAST_REASON}, mu_label)
         except OverflowError as exc:
             overflow.append(overflow_reason(problem, design, exc))
-            return overflow_inputs(problem, design, fc, {"reason": FAIL_FAST_REASON}, into)
+            return overflow_inputs(problem, design, fc, {"reason": FAIL_FAST_REASON}, mu_label)
 
     try:
         with st.stage("problem", f"building {sc.name}"):
             problem = build(sc)
         with st.stage("terminal", f"terminal ingredients ({sc.terminal.design})"):
-            term = terminal_ingredients(problem, data)
+            term_stage = terminal_ingredients(problem)
+        results.append(term_stage)
+        term = term_stage.term
         with st.stage("lipschitz", "l2, L_P, mu: sampled, EVT, sound"):
-            L, L_ev, L_source, rep = lipschitz_report(problem, term, seed, data)
-        used_mu = data.quantities["lipschitz"].get("used_mu")
-        design = design_from_terminal(
-            problem, term, L, L_ev, L_source,
-            mu=None if used_mu is None else used_mu["value"],
-            mu_evidence=None if used_mu is None else used_mu["evidence"])
-        data.checks.append(set_containment(problem, design, rep))
-        if bound == "lognorm":
-            data.checks.append(segment_check(rep, data.checks[-1]))
+            lip = lipschitz_report(problem, term, seed)
+        results.append(lip)
+        design = design_from_terminal(problem, term, lip.L, lip.evidence, lip.source,
+                                      mu=lip.mu, mu_evidence=lip.mu_evidence)
+        results.append(set_checks(problem, design, lip.report))
         with st.stage("frame", "eigenvalue bounds along the reference"):
             fc = frame_constants(problem, design)
         gate()
@@ -196,66 +199,56 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
             # is left out of this probe); a required one that fails stops the pipeline here,
             # and the certificate then carries every check the probe evaluated
             with st.stage("closed-forms-probe", "closed forms before the OCP stages"):
-                probe_inp = guarded(probe)
-            req = required_checks(bound)
-            if any(c.verdict == "fails" and c.id in req for c in probe.checks
-                   if not c.id.startswith("theorem1")):
-                data.checks.extend(c for c in probe.checks if not c.id.startswith("theorem1"))
+                probe = probe_closed_forms()
+            if _required_failed(list(_without_theorem1(probe).checks), bound):
+                results.append(_without_theorem1(probe))
                 raise _FailFast
         gate()
         with st.stage("region", "Assumption 2 on X_r, structural check, H4"):
-            data.checks.append(structural_check(problem, design, fc))
-            try:
-                region_checks(problem, design, term, s_region, data)
-            except (SolverError, ImportError) as exc:
-                data.notes.append(f"region stage failed: {exc!r}")
-                data.checks.append(lyapunov_region(r=design.r, evidence=None,
-                                                   reason=f"engine error: {exc!r}"))
-            data.checks.append(h4_check(problem, design, fc))
+            results.append(region_stage(problem, design, term, fc, s_region))
         gate()
         with st.stage("h5", f"OCP at t_0, {sc.solver.starts} starts"):
-            try:
-                h5_checks(problem, design, s_h5, data)
-            except (SolverError, ImportError) as exc:
-                data.notes.append(f"H5 stage failed: {exc!r}")
-                data.checks.append(h5_initial_feasibility(starts=[], slack=None,
-                                                          reason=f"OCP error: {exc!r}"))
+            results.append(h5_stage(problem, design, s_h5))
         gate()
         with st.stage("theorem1", f"OCP from {THEOREM1_SAMPLES} points just outside X_r"):
-            try:
-                lhs = theorem1_lhs(problem, design, s_thm, data)
-            except (SolverError, ImportError) as exc:
-                data.notes.append(f"Theorem-1 stage failed: {exc!r}")
-                lhs = {"reason": f"OCP error: {exc!r}"}
-        region_r = data.quantities.get("region", {}).get("r_by_level", {})
+            thm = theorem1_stage(problem, design, s_thm)
+        results.append(thm)
+        region_r = merged(results)[1].get("region", {}).get("r_by_level", {})
         with st.stage("closed-forms", "closed forms, eta_max, (r, eta) map"):
             try:
-                inp = closed_forms(problem, design, fc, lhs, data)
-                eta_and_map(problem, design, fc, inp, data, region_r)
+                cf = closed_forms(problem, design, fc, thm.lhs, lip.mu_source)
+                results.append(cf)
+                inp = cf.inputs
+                results.append(eta_and_map(problem, design, fc, inp, checks_so_far(),
+                                           region_r))
             except OverflowError as exc:   # e^{g T} past the double range: inconclusive
                 overflow.append(overflow_reason(problem, design, exc))
-                inp = overflow_inputs(problem, design, fc, lhs, data)
+                ov = overflow_inputs(problem, design, fc, thm.lhs, lip.mu_source)
+                results.append(ov)
+                inp = ov.inputs
     except _FailFast:
-        if inp is None and probe_inp is None and fc is not None:
+        if inp is None and probe is None and fc is not None:
             # stopped before the probe: its closed forms are cheap and give the quantities
-            probe_inp = guarded(probe)
-            data.checks.extend(c for c in probe.checks if not c.id.startswith("theorem1"))
-        if inp is None and probe_inp is not None:   # quantities of the design, no eta search
-            inp = probe_inp
-            data.quantities.setdefault("closed_form_inputs", probe.quantities.get(
-                "closed_form_inputs"))
-            _no_eta_max(data, "not computed: fail-fast")
-        data.notes.append("fail-fast: stopped after a stage that failed a required check ("
-                          + ", ".join(_required_failed(data, bound)) + ")")
-        _not_evaluated(data, bound, FAIL_FAST_REASON)
+            probe = probe_closed_forms()
+            results.append(_without_theorem1(probe))
+        if inp is None and probe is not None:   # quantities of the design, no eta search
+            inp = probe.inputs
+            if "closed_form_inputs" not in merged(results)[1]:
+                extra["closed_form_inputs"] = probe.quantities.get("closed_form_inputs")
+            extra.update(_no_eta_max("not computed: fail-fast"))
+        notes.append("fail-fast: stopped after a stage that failed a required check ("
+                     + ", ".join(_required_failed(checks_so_far(), bound)) + ")")
+        results.append(_not_evaluated(checks_so_far(), bound, FAIL_FAST_REASON))
     if overflow:   # the closed forms could not be evaluated: their checks are inconclusive
-        data.notes.append(overflow[0])
-        _no_eta_max(data, overflow[0])
-        _not_evaluated(data, bound, overflow[0])
-    verdict, reasons = certificate_verdict(data.checks, bound)
-    q = (quantities(problem, design, inp, data) if inp is not None
-         else {**({"design": design.to_data()} if design is not None else {}),
-               **data.quantities})
+        notes.append(overflow[0])
+        extra.update(_no_eta_max(overflow[0]))
+        results.append(_not_evaluated(checks_so_far(), bound, overflow[0]))
+    checks, stage_q, stage_notes = merged(results)
+    stage_q.update(extra)
+    notes = stage_notes + notes
+    verdict, reasons = certificate_verdict(checks, bound)
+    q = (quantities(problem, design, inp, stage_q) if inp is not None
+         else {**({"design": design.to_data()} if design is not None else {}), **stage_q})
     return Certificate(
         schema=CERTIFICATE_SCHEMA, name=sc.name, verdict=verdict, verdict_reasons=reasons,
         scenario=sc.to_data(), scenario_sha256=sc.sha256(), versions=versions(),
@@ -269,4 +262,4 @@ def certify(scenario: Scenario | str | Path, *, seed: int | None = None,
                          "required": {k: v.value for k, v in
                                       required_checks(bound).items()}},
         seed=seed, timings={**st.timings, "total": sum(st.timings.values())},
-        quantities=q, checks=data.checks, notes=data.notes)
+        quantities=q, checks=checks, notes=notes)

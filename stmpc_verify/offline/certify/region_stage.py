@@ -10,8 +10,10 @@ import numpy as np
 
 from stmpc_verify.core.certificate import Check, Evidence
 from stmpc_verify.core.design import Design
+from stmpc_verify.core.errors import SolverError
 from stmpc_verify.core.problem import Problem
-from stmpc_verify.offline.certify.common import StageData, rounded
+from stmpc_verify.offline.certify.common import rounded
+from stmpc_verify.offline.certify.results import FrameConstants, StageResult
 from stmpc_verify.offline.conditions import (
     h4_input_admissibility,
     lyapunov_region,
@@ -20,10 +22,10 @@ from stmpc_verify.offline.conditions import (
 
 
 # -- stage 4: Assumption 2 and H4 --------------------------------------------------------------
-def structural_check(problem: Problem, design: Design, fc: dict[str, Any]) -> Check:
+def structural_check(problem: Problem, design: Design, fc: FrameConstants) -> Check:
     """Candidates for :func:`lyapunov_structural`: coordinate axes of the design frame at
     half the radius, at a few reference times, with ``V_dot`` at several inputs."""
-    sys = fc["system"]
+    sys = fc.system
     P = design.P
     nx, nu = sys.nx, sys.nu
     ts = sys.times(7)
@@ -54,10 +56,45 @@ def require_level(check: Check, level: str) -> Check:
     return check.model_copy(update={"verdict": "inconclusive", "margin": None, "note": note})
 
 
-def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: StageData) -> None:
+def region_stage(problem: Problem, design: Design, term: Any, fc: FrameConstants,
+                 seed: int) -> StageResult:
+    """Stage ``region``: the structural check, ``A2.region`` at the design's ``r`` and H4; an
+    engine that fails leaves ``A2.region`` ``inconclusive`` with the reason (a note says so).
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    term : TerminalResult
+        The terminal ingredients (their region search is reused on the same ``P``, ``K``).
+    fc : FrameConstants
+    seed : int
+        Seed of the sampled level and the worst-case starts.
+
+    Returns
+    -------
+    StageResult
+        The checks and ``quantities.region``.
+    """
+    checks = [structural_check(problem, design, fc)]
+    notes: list[str] = []
+    quantities: dict[str, Any] = {}
+    try:
+        check, quantities = region_checks(problem, design, term, seed)
+        checks.append(check)
+    except (SolverError, ImportError) as exc:
+        notes.append(f"region stage failed: {exc!r}")
+        checks.append(lyapunov_region(r=design.r, evidence=None,
+                                      reason=f"engine error: {exc!r}"))
+    checks.append(h4_check(problem, design, fc))
+    return StageResult(checks=checks, quantities=quantities, notes=notes)
+
+
+def region_checks(problem: Problem, design: Design, term: Any, seed: int
+                  ) -> tuple[Check, dict[str, Any]]:
     """A2.region at the design's ``r`` (evidence per level, the engine's
     ``assumption2_evidence``) and the largest radius per level (``terminal_region``; reused
-    from the terminal design when it computed one)."""
+    from the terminal design when it computed one): the check and ``quantities.region``."""
     from stmpc_verify.offline.terminal.region import (
         SOUND_RECORD_KEYS,
         RegionResult,
@@ -79,7 +116,6 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
                "interval-Hessian test and the branch and bound of the origin Taylor or "
                "ray-wise bound (stmpc_verify.offline.terminal.region, docs/sound-region.md)")
     check = require_level(check, problem.scenario.terminal.region_evidence)
-    data.checks.append(check)
     if not isinstance(reg, RegionResult):
         reg = terminal_region(problem, design.P, design.K, design.frame, seed=seed)
     rs = {k: (None if v is None else float(v)) for k, v in reg.r.items()}
@@ -109,12 +145,13 @@ def region_checks(problem: Problem, design: Design, term: Any, seed: int, data: 
     if worst:
         out["worst_points"] = [w[0] for w in worst]
         out["worst_values"] = [w[1] for w in worst]
-    data.quantities["region"] = out
+    return check, {"region": out}
 
 
-def h4_check(problem: Problem, design: Design, fc: dict[str, Any]) -> Check:
+def h4_check(problem: Problem, design: Design, fc: FrameConstants) -> Check:
+    """H4 (input admissibility of ``kappa`` on ``X_r``) on the frame grid."""
     return h4_input_admissibility(
-        tau_d=fc["u_d"], K=design.K, P=design.P, r=design.r, u_lb=problem.model.u_lb,
-        u_ub=problem.model.u_ub, times=fc["times"], evidence=Evidence.WORST_CASE,
-        method=f"exact maximum over the ellipsoid; {len(fc['times'])}-point time grid over "
+        tau_d=fc.u_d, K=design.K, P=design.P, r=design.r, u_lb=problem.model.u_lb,
+        u_ub=problem.model.u_ub, times=fc.times, evidence=Evidence.WORST_CASE,
+        method=f"exact maximum over the ellipsoid; {len(fc.times)}-point time grid over "
                "the simulation plus one horizon")

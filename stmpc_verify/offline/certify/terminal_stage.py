@@ -11,24 +11,45 @@ import numpy as np
 
 from stmpc_verify.core.design import Design
 from stmpc_verify.core.problem import Problem
-from stmpc_verify.offline.certify.common import TIME_GRID, StageData
+from stmpc_verify.offline.certify.common import TIME_GRID
+from stmpc_verify.offline.certify.results import FrameConstants, TerminalStage
 
 
 # -- stage 2: terminal ingredients ------------------------------------------------------------
-def terminal_ingredients(problem: Problem, data: StageData) -> Any:
+def terminal_ingredients(problem: Problem) -> TerminalStage:
+    """The terminal ingredients of the scenario (:func:`stmpc_verify.offline.terminal.
+    design_terminal`, cached on the scenario hash) and their record ``quantities.terminal``.
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Returns
+    -------
+    TerminalStage
+    """
     from stmpc_verify.offline.terminal import design_terminal
 
     term = design_terminal(problem)
     d = term.to_data()
-    data.quantities["terminal"] = {k: d.get(k) for k in (
-        "method", "label", "frame", "r", "r_level", "usable", "eig_P", "info", "timings")}
-    return term
+    return TerminalStage(term=term, quantities={"terminal": {k: d.get(k) for k in (
+        "method", "label", "frame", "r", "r_level", "usable", "eig_P", "info", "timings")}})
 
 
 # -- frame-dependent constants -----------------------------------------------------------------
-def frame_constants(problem: Problem, design: Design) -> dict[str, Any]:
+def frame_constants(problem: Problem, design: Design) -> FrameConstants:
     """Eigenvalue quantities of ``P`` against the frame-expressed ``Q_e(t)`` over the time
-    range, the disturbance-channel bound ``w_n`` per unit eta, and ``u_d`` on a time grid."""
+    range, the disturbance-channel bound ``w_n`` per unit eta, and ``u_d`` on a time grid.
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+
+    Returns
+    -------
+    FrameConstants
+    """
     from stmpc_verify.offline.terminal.system import terminal_system
 
     sys = terminal_system(problem, design.frame)
@@ -47,10 +68,11 @@ def frame_constants(problem: Problem, design: Design) -> dict[str, Any]:
         wneed = max(wneed, math.sqrt(max(float(np.linalg.eigvalsh(B.T @ P @ B).max()), 0.0)))
     lamP = np.linalg.eigvalsh(P)
     lamQ = np.linalg.eigvalsh(problem.Q)
-    return {"c_star": lo, "lam_max_QP": hi, "wneed_unit": wneed, "wbar_unit": design.wbar_gain,
-            "lam_max_P": float(lamP[-1]), "lam_min_P": float(lamP[0]),
-            "lam_min_Q": float(lamQ[0]), "lam_max_Q": float(lamQ[-1]),
-            "times": ts, "u_d": sys.u_d_at(ts).T, "system": sys}
+    return FrameConstants(c_star=lo, lam_max_QP=hi, wneed_unit=wneed,
+                          wbar_unit=design.wbar_gain, lam_max_P=float(lamP[-1]),
+                          lam_min_P=float(lamP[0]), lam_min_Q=float(lamQ[0]),
+                          lam_max_Q=float(lamQ[-1]), times=ts, u_d=sys.u_d_at(ts).T,
+                          system=sys)
 
 
 def sdp_settings(term: Any) -> dict[str, Any] | None:

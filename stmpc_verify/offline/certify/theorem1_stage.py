@@ -8,16 +8,50 @@ from typing import Any
 import numpy as np
 
 from stmpc_verify.core.design import Design
+from stmpc_verify.core.errors import SolverError
 from stmpc_verify.core.problem import Problem
-from stmpc_verify.offline.certify.common import THEOREM1_OUTSIDE, THEOREM1_SAMPLES, StageData
+from stmpc_verify.offline.certify.common import THEOREM1_OUTSIDE, THEOREM1_SAMPLES
+from stmpc_verify.offline.certify.results import Theorem1Stage
 
 
 # -- stage 6: Theorem-1 left side ---------------------------------------------------------------
-def theorem1_lhs(problem: Problem, design: Design, seed: int, data: StageData
-                  ) -> dict[str, Any]:
+def theorem1_stage(problem: Problem, design: Design, seed: int) -> Theorem1Stage:
+    """Stage ``theorem1``: :func:`theorem1_lhs`; an OCP engine that fails leaves the left side
+    missing with the reason (the Theorem-1 checks are then ``inconclusive``).
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    seed : int
+        Seed of the start points.
+
+    Returns
+    -------
+    Theorem1Stage
+    """
+    try:
+        return theorem1_lhs(problem, design, seed)
+    except (SolverError, ImportError) as exc:
+        return Theorem1Stage(lhs={"reason": f"OCP error: {exc!r}"},
+                             notes=[f"Theorem-1 stage failed: {exc!r}"])
+
+
+def theorem1_lhs(problem: Problem, design: Design, seed: int) -> Theorem1Stage:
     """``min over start points of int_0^tau ||x_hat_e||_Q^2 ds`` for ``tau in [0, T]``, the
     start points just outside ``X_r`` at random times; predictions by the hard OCP, integrated
-    with the plant step (RK4, ZOH inputs)."""
+    with the plant step (RK4, ZOH inputs); with ``quantities.theorem1``.
+
+    Parameters
+    ----------
+    problem : Problem
+    design : Design
+    seed : int
+
+    Returns
+    -------
+    Theorem1Stage
+    """
     from stmpc_verify.core.ocp import get_ocp
 
     sc = problem.scenario
@@ -56,7 +90,7 @@ def theorem1_lhs(problem: Problem, design: Design, seed: int, data: StageData
         out["solved"] = len(curves)
     else:
         out["reason"] = "the OCP failed at every start point just outside X_r"
-    data.quantities["theorem1"] = {k: v for k, v in out.items() if k not in ("taus", "lhs")}
+    record = {k: v for k, v in out.items() if k not in ("taus", "lhs")}
     if "lhs" in out:
-        data.quantities["theorem1"]["lhs_at_T"] = float(out["lhs"][-1])
-    return out
+        record["lhs_at_T"] = float(out["lhs"][-1])
+    return Theorem1Stage(lhs=out, quantities={"theorem1": record})

@@ -12,7 +12,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from stmpc_verify.offline.certify.common import StageData
 from stmpc_verify.offline.certify.h5_stage import h5_checks
 
 
@@ -60,9 +59,7 @@ def _run(monkeypatch, toy, *, soft_slack: float, polish_ok: bool):  # noqa: ANN0
 
     monkeypatch.setattr("stmpc_verify.core.ocp.get_ocp", get_ocp)
     monkeypatch.setattr(_StandInOCP, "solve", soft_solve)
-    data = StageData()
-    h5_checks(problem, design, 0, data)
-    return data, ocps
+    return h5_checks(problem, design, 0), ocps
 
 
 def test_a_soft_optimum_with_zero_slack_is_polished_into_a_feasible_hard_start(

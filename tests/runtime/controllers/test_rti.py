@@ -13,7 +13,6 @@ from stmpc_verify import load_problem
 from stmpc_verify.core.errors import ScenarioError
 from stmpc_verify.core.ocp import RTI_LEVERS, get_ocp
 from stmpc_verify.core.ocp.core import OCP
-from stmpc_verify.offline.certify.common import StageData
 from stmpc_verify.offline.certify.h5_stage import h5_checks
 from stmpc_verify.runtime.simulate import simulate
 from tests.paths import ROOT
@@ -121,7 +120,7 @@ def test_h5_solves_with_the_converged_solver(monkeypatch) -> None:  # noqa: ANN0
         return orig(self, *a, **kw)
 
     monkeypatch.setattr(OCP, "solve", spy)
-    h5_checks(pb, des, 0, StageData())
+    h5_checks(pb, des, 0)
     assert used and all(f.get("max_iter") != RTI_LEVERS["max_iter"] for f in used)
 
 
