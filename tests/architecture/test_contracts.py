@@ -126,3 +126,14 @@ def test_the_runtime_check_sees_an_offline_import() -> None:
     """The detector itself: importing the certify pipeline is reported."""
     loaded = _loaded_after_import(["stmpc_verify.offline.certify"])
     assert "stmpc_verify.offline.certify" in _above(loaded["stmpc_verify.offline.certify"])
+
+
+def test_certify_evaluates_with_the_numpy_engine_alone() -> None:
+    """The mpmath engine is the test oracle of the numpy one (docs/sound-bounds.md §4): a
+    certify run, sound levels included, never loads it."""
+    code = ("import sys\nfrom stmpc_verify import certify\n"
+            f"certify({str(ROOT / 'tests' / 'data' / 'toy-certified.toml')!r})\n"
+            "print(sorted(m for m in sys.modules if m == 'mpmath' or m.endswith('interval_mp')))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300, check=True)
+    assert res.stdout.strip() == "[]"

@@ -37,7 +37,7 @@ from stmpc_verify.offline.lipschitz.norms import QUANTITIES, point_values, weigh
 from stmpc_verify.offline.lipschitz.sampled import draw_samples, evt_estimate
 from stmpc_verify.offline.lipschitz.sets import FRAMES, matrix_function, operating_set
 from stmpc_verify.offline.lipschitz.sound import sound_bounds
-from stmpc_verify.offline.sound.interval_mp import UnsupportedOperationError
+from stmpc_verify.offline.sound.errors import UnsupportedOperationError
 
 __all__ = ["Estimate", "LipschitzReport", "lipschitz_constants", "refinement_focus",
            "trigger_lipschitz", "trigger_lognorm",

@@ -39,7 +39,8 @@ import numpy as np
 
 from stmpc_verify.core.errors import ScenarioError
 from stmpc_verify.core.problem import Problem
-from stmpc_verify.offline.sound.interval_mp import IntervalDomainError, interval_eval
+from stmpc_verify.offline.sound.enclosure import enclose
+from stmpc_verify.offline.sound.errors import IntervalDomainError
 
 #: Default reference-box half-width when ``lipschitz.box_halfwidth`` is not given:
 #: ``max(DEFAULT_HALFWIDTH_GROWTH * |x0 - x_d(0)|_i, DEFAULT_HALFWIDTH_FLOOR)`` (angles wrapped).
@@ -245,7 +246,7 @@ class MatrixFunction:
 class ReferenceEnclosure:
     """Interval enclosures of ``x_d(t)``, ``u_d(t)`` over time slices (cached per slice).
 
-    Two enclosures, both by :func:`stmpc_verify.offline.sound.interval_mp.interval_eval` on CasADi
+    Two enclosures, both by :func:`stmpc_verify.offline.sound.enclosure.enclose` on CasADi
     functions built from the reference's own ``SX`` functions:
 
     * *natural*: ``x_d([t0, t1])`` evaluated directly;
@@ -292,16 +293,15 @@ class ReferenceEnclosure:
 
     def _one_raw(self, name: str, fun: ca.Function, t0: float, t1: float,
                  heading: int | None) -> tuple[np.ndarray, np.ndarray]:
-        (nl, nh), = interval_eval(fun, [np.array([t0])], [np.array([t1])])
+        (nl, nh), = enclose(fun, [np.array([t0])], [np.array([t1])])
         nl, nh = nl.ravel(), nh.ravel()
         if t1 <= t0:
             return nl, nh
         tm = 0.5 * (t0 + t1)
         a = np.nextafter(t0 - tm, -np.inf)
         b = np.nextafter(t1 - tm, np.inf)
-        (cl, ch), = interval_eval(self.centred[name], [np.array([tm]), np.array([t0]),
-                                                       np.array([a])],
-                                  [np.array([tm]), np.array([t1]), np.array([b])])
+        (cl, ch), = enclose(self.centred[name], [np.array([tm]), np.array([t0]), np.array([a])],
+                            [np.array([tm]), np.array([t1]), np.array([b])])
         cl, ch = cl.ravel(), ch.ravel()
         lo, hi = np.maximum(nl, cl), np.minimum(nh, ch)
         if heading is not None:

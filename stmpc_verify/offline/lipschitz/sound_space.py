@@ -24,7 +24,7 @@ from stmpc_verify.offline.lipschitz.norms import (
     point_values,
 )
 from stmpc_verify.offline.lipschitz.sets import MatrixFunction, OperatingSet, ReferenceEnclosure
-from stmpc_verify.offline.sound.interval_mp import IntervalDomainError, interval_eval
+from stmpc_verify.offline.sound.errors import IntervalDomainError
 
 #: Evaluators: ``"centred"`` (numpy, vectorised, centred forms of docs/sound-bounds.md §2-§3
 #: intersected with the natural ones) and ``"mpmath"`` (the reference: natural enclosures by
@@ -120,7 +120,10 @@ class _Space:
         return [zl, ul, xl, udl], [zh, uh, xh, udh]
 
     def enclose(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Natural interval enclosure ``[Al, Ah]`` of ``A`` on the leaf."""
+        """Natural interval enclosure ``[Al, Ah]`` of ``A`` on the leaf (the ``"mpmath"``
+        reference evaluator)."""
+        from stmpc_verify.offline.sound.interval_mp import interval_eval
+
         L, H = self._leaf_inputs(lo, hi)
         (Al, Ah), = interval_eval(self.mf.fun, L, H)
         return Al, Ah

@@ -1,6 +1,8 @@
-"""Batched interval enclosures of a CasADi ``SX`` function: the one evaluator API of the
-sound levels (docs/sound-region.md §6.1). The numpy engine (:mod:`.interval_np`) evaluates
-many boxes per call; the mpmath engine (:mod:`.interval_mp`) is the reference, box by box."""
+"""Interval enclosures of a CasADi ``SX`` function: the one evaluator API of the sound levels
+(docs/sound-region.md §6.1). :class:`Enclosure` evaluates many boxes per call, :func:`enclose`
+one box. Both use the numpy engine (:mod:`.interval_np`); the mpmath engine
+(:mod:`.interval_mp`) is the reference that the tests hold it against, selected only by
+``Enclosure(f, "mpmath")`` (no scenario field reaches it)."""
 
 from __future__ import annotations
 
@@ -9,8 +11,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from stmpc_verify.offline.sound import interval_mp as interval
-from stmpc_verify.offline.sound.interval_np import NumpyIntervalProgram
+from stmpc_verify.offline.sound.errors import IntervalDomainError
+from stmpc_verify.offline.sound.interval_np import NumpyIntervalProgram, compile_numpy
 
 
 class Enclosure:
@@ -28,7 +30,11 @@ class Enclosure:
             raise ValueError(f"backend must be 'numpy' or 'mpmath', got {backend!r}")
         self.f, self.backend = f, backend
         self._np = NumpyIntervalProgram(f) if backend == "numpy" else None
-        self._mp = interval.compile_interval(f) if backend == "mpmath" else None
+        self._mp = None
+        if backend == "mpmath":   # the reference (tests); imported only when asked for
+            from stmpc_verify.offline.sound.interval_mp import compile_interval
+
+            self._mp = compile_interval(f)
 
     def __call__(self, lo: list[np.ndarray], hi: list[np.ndarray]
                  ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray], np.ndarray]:
@@ -58,7 +64,7 @@ class Enclosure:
         for b in range(n):
             try:
                 res, cb = mp.enclose_with_continuity([a[b] for a in lo], [a[b] for a in hi])
-            except interval.IntervalDomainError:
+            except IntervalDomainError:
                 failed[b] = True
                 continue
             for i, ((L, U), c) in enumerate(zip(res, cb, strict=True)):
@@ -75,6 +81,46 @@ class Enclosure:
 def as_enclosure(prog: Any) -> Enclosure:
     if isinstance(prog, Enclosure):
         return prog
-    if isinstance(prog, interval.IntervalProgram):
+    from stmpc_verify.offline.sound.interval_mp import IntervalProgram
+
+    if isinstance(prog, IntervalProgram):
         return Enclosure(prog.f, "mpmath")
     return Enclosure(prog)
+
+
+def enclose(f: ca.Function, lo: list[np.ndarray], hi: list[np.ndarray]
+            ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Sound enclosure of every output of ``f`` over one box, by the numpy engine (the
+    production evaluator; :func:`stmpc_verify.offline.sound.interval_mp.interval_eval` is its
+    mpmath reference with the same contract).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        ``SX`` function (compiled once per function object).
+    lo, hi : list of numpy.ndarray
+        Lower / upper bounds of each input (read column-major, as CasADi does).
+
+    Returns
+    -------
+    list of (numpy.ndarray, numpy.ndarray)
+        ``(L, U)`` per output, with the output's shape; ``L <= f(x) <= U`` on the box.
+
+    Raises
+    ------
+    UnsupportedOperationError
+        The function uses an operation without a sound rule.
+    IntervalDomainError
+        The box leaves an operation's domain.
+    ValueError
+        A bound is NaN or ``lo > hi``.
+    """
+    los = [np.ravel(np.asarray(a, float), order="F")[None, :] for a in lo]
+    his = [np.ravel(np.asarray(b, float), order="F")[None, :] for b in hi]
+    for a, b in zip(los, his, strict=True):
+        if np.isnan(a).any() or np.isnan(b).any() or (a > b).any():
+            raise ValueError("interval bounds must be numbers with lo <= hi")
+    outs, _, failed = compile_numpy(f).evaluate(los, his)
+    if failed[0] or any(np.isnan(L[0]).any() or np.isnan(U[0]).any() for L, U in outs):
+        raise IntervalDomainError(f"the box leaves an operation's domain in {f.name()!r}")
+    return [(L[0], U[0]) for L, U in outs]

@@ -22,7 +22,7 @@
     ``grad_e g(0, t) = 0``, so ``g(e, t) = int_0^1 (1 - s) e^T H(s e, t) e ds`` with
     ``H = hess_e g``. If every ``H`` over the bounding box of ``X_r`` times a time slab is
     negative semidefinite then ``g <= 0`` on ``X_r``. The Hessian is enclosed with
-    :func:`stmpc_verify.offline.sound.interval_mp.interval_eval` (outward-rounded ``mpmath.iv``) on
+    :func:`stmpc_verify.offline.sound.enclosure.enclose` (outward-rounded numpy intervals) on
     each time slab; an interval matrix ``[C - D, C + D]`` is NSD if ``lambda_max(C) + ||D||_2 <= 0``
     (padded for floating-point rounding of the eigenvalue). When the test fails, or the
     enclosure cannot be computed, the level says so (``inconclusive``), never ``holds``.

@@ -236,7 +236,8 @@ def assumption2_sound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: f
     the sufficient test did not pass; it is *not* a proof that the condition fails), the
     largest enclosed ``lambda_max`` bound and the worst slab.
     """
-    from stmpc_verify.offline.sound import interval_mp as interval
+    from stmpc_verify.offline.sound.enclosure import enclose
+    from stmpc_verify.offline.sound.errors import IntervalDomainError, UnsupportedOperationError
 
     P, _ = _chol(P)
     t0_wall = time.perf_counter()
@@ -247,13 +248,14 @@ def assumption2_sound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: f
     edges = np.linspace(t0, t1, slabs + 1)
     out: dict[str, Any] = {"level": "sound", "r": float(r), "slabs": int(slabs),
                            "method": "interval Hessian over the bounding box of X_r "
-                                     "(mpmath.iv via stmpc_verify.offline.sound.interval_mp)"}
+                                     "(outward-rounded numpy intervals, "
+                                     "stmpc_verify.offline.sound.enclosure)"}
     try:
         H = _hessian_function(system, P, K)
         worst, worst_slab = -np.inf, -1
         for j in range(slabs):
-            (L, U), = interval.interval_eval(H, [-half, np.array([edges[j]])],
-                                             [half, np.array([edges[j + 1]])])
+            (L, U), = enclose(H, [-half, np.array([edges[j]])],
+                              [half, np.array([edges[j + 1]])])
             C, D = 0.5 * (L + U), 0.5 * (U - L)
             C = 0.5 * (C + C.T)
             D = np.maximum(D, D.T)
@@ -271,7 +273,7 @@ def assumption2_sound(system: TerminalSystem, P: np.ndarray, K: np.ndarray, r: f
                 out.update(verdict="inconclusive", reason=f"time budget {time_budget} s "
                            f"exhausted after {j + 1} of {slabs} slabs")
                 return out
-    except (interval.UnsupportedOperationError, interval.IntervalDomainError) as exc:
+    except (UnsupportedOperationError, IntervalDomainError) as exc:
         out.update(verdict="inconclusive", reason=f"{type(exc).__name__}: {exc}")
         return out
     out.update(max_value=worst, worst_slab=[float(edges[worst_slab]),

@@ -9,7 +9,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from stmpc_verify.offline.sound import interval_mp as interval
 from stmpc_verify.offline.sound.bnb import cut_leaf
 from stmpc_verify.offline.sound.enclosure import Enclosure, as_enclosure
 
@@ -30,7 +29,7 @@ SHRINK_PASSES = 4
 CHUNK = 2048
 
 
-def tensor_bound(tprog: interval.IntervalProgram, n: int, S: float, t0: float,
+def tensor_bound(tprog: Any, n: int, S: float, t0: float,
                  t1: float) -> float:
     """Frobenius norm of the third-derivative tensor enclosed on the cube ``|z_i| <= S`` (which
     holds the ball of radius ``S``) times the slab: a bound of ``|h'''|`` on every ray (§4)."""
@@ -40,7 +39,7 @@ def tensor_bound(tprog: interval.IntervalProgram, n: int, S: float, t0: float,
     return val * (1.0 + 1e-12) if np.isfinite(val) else float("inf")
 
 
-def quadratic_bound(hprog: interval.IntervalProgram, W: np.ndarray, t0: float, t1: float,
+def quadratic_bound(hprog: Any, W: np.ndarray, t0: float, t1: float,
                     delta: float) -> float:
     """Upper bound ``lambda`` of ``c^T M(t) c / ||c||^2`` over the slab, ``M = W^T H W / 2``
     with ``H`` enclosed on ``|e_i| <= delta`` (docs/sound-region.md §3)."""
@@ -55,7 +54,7 @@ def quadratic_bound(hprog: interval.IntervalProgram, W: np.ndarray, t0: float, t
     return float(np.linalg.eigvalsh(Mc).max() + np.linalg.norm(Md, 2) + pad)
 
 
-def quadratic_bound_adaptive(hprog: interval.IntervalProgram, W: np.ndarray, t0: float,
+def quadratic_bound_adaptive(hprog: Any, W: np.ndarray, t0: float,
                              t1: float, delta: float, *, rel: float = 0.2,
                              depth: int = 6) -> float:
     """:func:`quadratic_bound` on a partition of ``[t0, t1]`` refined until each piece's bound is
