@@ -85,12 +85,33 @@ OFFSET_F = 0.336
 
 @pytest.fixture(scope="module")
 def offset_certified():  # noqa: ANN201
-    """A fresh certificate of paper-case2-offset (seed 0; ~15 s) and its problem."""
+    """The shipped certificate of paper-case2-offset (issued for the scenario as it is now) and
+    its problem; that certify reproduces it is the deep-tier test below."""
+    from stmpc_verify.core.certificate import load_certificate
     from stmpc_verify.core.problem import build
-    from stmpc_verify.offline.certify import certify
 
     sc = load_scenario("paper-case2-offset")
-    return sc, build(sc), certify(sc, seed=0)
+    cert = load_certificate(ROOT / "certificates" / "paper-case2-offset.json")
+    assert cert.scenario_sha256 == sc.sha256(), "certificate is stale (certify-audit)"
+    return sc, build(sc), cert
+
+
+@pytest.mark.slow
+def test_certify_reproduces_the_shipped_case2_offset_certificate(offset_certified) -> None:  # noqa: ANN001
+    """A fresh certify of paper-case2-offset (~25 s) gives the shipped certificate's verdict,
+    radius, eta_max and every check's verdict (the default tier covers the same for
+    paper-case1 in tests/cli/test_certify_cli.py)."""
+    import math
+
+    from stmpc_verify.offline.certify import certify
+
+    sc, _, shipped = offset_certified
+    fresh = certify(sc, seed=0)
+    assert fresh.verdict == shipped.verdict == "certified"
+    for key in ("r", "eta_max", "eta"):
+        assert math.isclose(fresh.quantities[key], shipped.quantities[key], rel_tol=1e-9), key
+    assert [(c.id, c.verdict) for c in fresh.checks] == [(c.id, c.verdict)
+                                                         for c in shipped.checks]
 
 
 def test_case2_offset_x0_is_the_searched_fraction() -> None:

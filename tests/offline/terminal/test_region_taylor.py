@@ -147,13 +147,20 @@ def _design(name: str):  # noqa: ANN202
     return system, np.array(q["P"]), np.array(q["K"])
 
 
-def test_auv_design_no_sampled_violation_inside_the_proved_radius() -> None:
+@pytest.fixture(scope="module")
+def auv_one_worker() -> dict:
+    """The 20000-leaf search on paper-case1-reach's design (5 s of reference) in one process,
+    shared by the tests below that compare another run with it."""
+    return _run(1)
+
+
+def test_auv_design_no_sampled_violation_inside_the_proved_radius(auv_one_worker) -> None:  # noqa: ANN001
     """On the Falcon design of paper-case1-reach (5 s of reference), the proved radius is
     positive, deterministic for a leaf budget, and no sampled point of the ellipsoid of that
     radius violates the condition."""
     system, P, K = _design("paper-case1-reach")
     system.t_range = (0.0, 5.0)
-    a = taylor_radius(system, P, K, 1.985, max_evals=20000, time_budget=600)
+    a = auv_one_worker
     b = taylor_radius(system, P, K, 1.985, max_evals=20000, time_budget=600)
     assert a["r"] == b["r"] > 0.0
     assert a["limiting"] == b["limiting"]
@@ -298,10 +305,10 @@ def _run(workers: int, evals: int = 20000) -> dict:
                          workers=workers)
 
 
-def test_two_workers_give_the_same_result_as_one() -> None:
+def test_two_workers_give_the_same_result_as_one(auv_one_worker) -> None:  # noqa: ANN001
     """Rounds evaluated on two forked processes (§10.5) give the same radius, leaves,
     evaluations and limiting leaf as one process, to the last bit."""
-    one, two = _run(1), _run(2)
+    one, two = auv_one_worker, _run(2)
     assert two["workers"] == 2 and one["workers"] == 1       # the pool did evaluate rounds
     for key in ("r", "evals", "leaves", "limiting", "slabs_evaluated"):
         assert one[key] == two[key], key
@@ -332,12 +339,12 @@ def _swapped_radii(args: tuple) -> tuple:
     return tuple(col[::-1].copy() for col in _ORIG_WORKER_ROUND(args))
 
 
-def test_broken_worker_split_is_caught(monkeypatch) -> None:  # noqa: ANN001
+def test_broken_worker_split_is_caught(monkeypatch, auv_one_worker) -> None:  # noqa: ANN001
     """A variant whose workers hand their radii back in the wrong order changes the search,
     so the comparison of one and two workers can fail."""
     monkeypatch.setattr(bnb, "_worker_round", _swapped_radii)
     bad = _run(2)
-    good = _run(1)
+    good = auv_one_worker
     assert (bad["r"], bad["evals"], bad["limiting"]) != (good["r"], good["evals"],
                                                           good["limiting"])
 
