@@ -25,7 +25,13 @@ import os
 from pathlib import Path
 
 from stmpc_verify.cli.app import EXIT_NOT_CERTIFIED, EXIT_OK, command
-from stmpc_verify.cli.common import WORK_DIR
+from stmpc_verify.cli.common import (
+    WORK_DIR,
+    check_input_dir,
+    check_input_file,
+    check_output_dir,
+    check_output_file,
+)
 from stmpc_verify.core.errors import ScenarioError
 
 
@@ -60,7 +66,15 @@ def _cfg_certify(p: argparse.ArgumentParser) -> None:
     _add_workers(p)
 
 
+def check_certify_outputs(out: Path, name: str) -> None:
+    """``out/<name>.json`` and the report folder ``out/<name>/``, checked before the work."""
+    check_output_dir(out)
+    check_output_file(out / f"{name}.json")
+    check_output_dir(out / name)
+
+
 def _run_certify(args: argparse.Namespace) -> int:
+    from stmpc_verify.core.scenario import load_scenario
     from stmpc_verify.offline.certify import certify, write_outputs
 
     _set_workers(args)
@@ -68,12 +82,14 @@ def _run_certify(args: argparse.Namespace) -> int:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
     from stmpc_verify.cli.progress import progress_for
 
+    sc = load_scenario(args.scenario)
+    out = args.out if args.out is not None else WORK_DIR
+    check_certify_outputs(out, sc.name)
     prog = progress_for(args.quiet, "certify")
     try:
-        cert = certify(args.scenario, seed=args.seed, progress=prog)
+        cert = certify(sc, seed=args.seed, progress=prog)
     finally:
         prog.close()
-    out = args.out if args.out is not None else WORK_DIR
     path, pages = write_outputs(cert, out, out)
     print(f"{cert.name}: {cert.verdict}")
     for line in _why(cert):
@@ -102,8 +118,10 @@ def _run_report(args: argparse.Namespace) -> int:
     from stmpc_verify.core.certificate import load_certificate
     from stmpc_verify.offline.report import render_report
 
+    check_input_file(args.certificate, "certificate")
     cert = load_certificate(args.certificate)
-    out = render_report(cert, (args.out or WORK_DIR) / cert.name)
+    base = check_output_dir(args.out or WORK_DIR)
+    out = render_report(cert, check_output_dir(base / cert.name))
     print(f"report: {out / 'index.html'}")
     return EXIT_OK
 
@@ -129,6 +147,8 @@ def _run_audit(args: argparse.Namespace) -> int:
     budget = EVIDENCE_BUDGET if args.evidence_budget is None else args.evidence_budget
     if budget < 0:
         raise ScenarioError("--evidence-budget", f"must be >= 0, got {budget}")
+    check_output_dir(args.certificates, "--certificates")
+    check_output_dir(args.reports, "--reports")
     prog = progress_for(args.quiet, "audit")
     try:
         run_audit(args.certificates, args.reports, tuple(args.case or AUDIT_CASES),
@@ -158,6 +178,7 @@ def _read_compare(path: Path, sha: str) -> dict:
     """A ``compare.json`` of the scenario with hash ``sha`` (else one line, exit 2)."""
     import json
 
+    check_input_file(path, "--compare")
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
@@ -182,13 +203,13 @@ def _run_levers(args: argparse.Namespace) -> int:
     from stmpc_verify.offline.certify.levers import lever_markdown, lever_table
 
     _set_workers(args)
-    if args.reuse is not None and not args.reuse.is_dir():
-        raise ScenarioError("--reuse", f"{args.reuse} is not a folder")
+    if args.reuse is not None:
+        check_input_dir(args.reuse, "--reuse")
     sc = load_scenario(args.scenario)
     compare = None if args.compare is None else _read_compare(args.compare, sc.sha256())
+    out = check_output_dir(args.out if args.out is not None else WORK_DIR / f"levers-{sc.name}")
     say = None if args.quiet else (lambda text: print(f"levers: {text}", file=sys.stderr))
     data = lever_table(sc, reuse=args.reuse, jobs=args.jobs, progress=say)
-    out = args.out if args.out is not None else WORK_DIR / f"levers-{sc.name}"
     md = lever_markdown(data, compare)
     atomic_write_json(out / "levers.json", data)
     atomic_write_text(out / "levers.md", md)

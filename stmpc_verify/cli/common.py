@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +21,151 @@ from stmpc_verify.core.problem import Problem, build
 
 #: Where every subcommand writes without ``--out`` (untracked, listed in .gitignore).
 WORK_DIR = Path("stmpc-verify-out")
+
+
+# -- paths, checked before any work -------------------------------------------------------------
+def _probe_write(folder: Path) -> str | None:
+    """Why a file cannot be created in the existing folder ``folder`` (``None``: it can): a
+    real temporary file is created and removed, so a read-only file system or a folder the
+    user may not write is found even when ``os.access`` would say yes (as for root)."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".stmpc-verify-probe-", dir=folder)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    os.close(fd)
+    os.unlink(name)
+    return None
+
+
+def check_output_dir(path: str | Path, option: str = "--out") -> Path:
+    """An output folder, checked before any computation: an existing writable folder, or one
+    that can be created (its nearest existing parent is a writable folder); never a file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder a command will write to (``--out`` or its default).
+    option : str
+        The option named in the message.
+
+    Returns
+    -------
+    Path
+        ``path`` as a ``Path`` (nothing is created).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming ``option`` and the reason (exit status 2).
+    """
+    p = Path(path)
+    if p.exists():
+        if not p.is_dir():
+            raise ScenarioError(option, f"{p} exists and is not a folder")
+        why = _probe_write(p)
+        if why is not None:
+            raise ScenarioError(option, f"cannot write in {p}: {why}")
+        return p
+    parent = p.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ScenarioError(option, f"cannot create {p}: {parent} is a file, not a folder")
+    why = _probe_write(parent)
+    if why is not None:
+        raise ScenarioError(option, f"cannot create {p}: cannot write in {parent}: {why}")
+    return p
+
+
+def check_output_file(path: str | Path, option: str = "--out") -> Path:
+    """A file a command will write (its folder checked by :func:`check_output_dir`): an
+    existing folder in its place is an error.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    option : str
+        The option named in the message.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ScenarioError
+        One line naming ``option`` and the reason.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise ScenarioError(option, f"{p} is a folder; the command writes a file there")
+    check_output_dir(p.parent, option)
+    return p
+
+
+def check_input_file(path: str | Path, option: str) -> Path:
+    """An input file, checked before any computation: it exists, is a regular file and can be
+    opened for reading.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (a certificate, a replay file, a compare.json, ...).
+    option : str
+        The option or argument named in the message.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ScenarioError
+        One line naming ``option`` and the reason.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise ScenarioError(option, f"{p} does not exist")
+    if p.is_dir():
+        raise ScenarioError(option, f"{p} is a folder, not a file")
+    try:
+        with open(p, "rb"):
+            pass
+    except OSError as exc:
+        raise ScenarioError(option, f"cannot read {p}: {exc.strerror or exc}") from None
+    return p
+
+
+def check_input_dir(path: str | Path, option: str) -> Path:
+    """An input folder (``levers --reuse``): it exists, is a folder and can be listed.
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder.
+    option : str
+        The option named in the message.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ScenarioError
+        One line naming ``option`` and the reason.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise ScenarioError(option, f"{p} does not exist")
+    if not p.is_dir():
+        raise ScenarioError(option, f"{p} is not a folder")
+    try:
+        next(iter(os.scandir(p)), None)
+    except OSError as exc:
+        raise ScenarioError(option, f"cannot read {p}: {exc.strerror or exc}") from None
+    return p
 
 
 # -- shared options ----------------------------------------------------------------------------

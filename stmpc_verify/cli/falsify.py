@@ -22,16 +22,22 @@ from stmpc_verify.evidence.properties import PROPERTIES
 
 def run_replay(args: argparse.Namespace) -> int:
     """``simulate SCENARIO --replay FILE``: re-run a counterexample and compare its excess."""
-    from stmpc_verify.cli.common import WORK_DIR, load_run_problem
+    from stmpc_verify.cli.common import (
+        WORK_DIR,
+        check_input_file,
+        check_output_dir,
+        load_run_problem,
+    )
     from stmpc_verify.cli.figures import write_figures
     from stmpc_verify.core.io import atomic_write_json
     from stmpc_verify.evidence.falsify import REPLAY_TOL, replay
 
+    check_input_file(args.replay, "--replay")
     problem = load_run_problem(args)
+    out = check_output_dir(args.out or WORK_DIR / f"replay-{Path(args.replay).stem}")
     data, excess, ex = replay(args.replay, problem.scenario)
     want = float(data["excess"])
     ok = abs(excess - want) <= REPLAY_TOL
-    out = Path(args.out or WORK_DIR / f"replay-{Path(args.replay).stem}")
     ex.result.log.save(out)
     atomic_write_json(out / "summary.json", ex.result.summary)
     if not args.no_figures:
@@ -71,7 +77,13 @@ def _cfg(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from stmpc_verify.cli.common import WORK_DIR, load_design, load_run_problem
+    from stmpc_verify.cli.common import (
+        WORK_DIR,
+        check_input_file,
+        check_output_dir,
+        load_design,
+        load_run_problem,
+    )
     from stmpc_verify.core.certificate import load_certificate
     from stmpc_verify.evidence.falsify import eta_search, falsify, operating_box, write_results
 
@@ -93,14 +105,16 @@ def _run(args: argparse.Namespace) -> int:
     if not props or any(p not in PROPERTIES for p in props):
         raise ScenarioError("--properties", f"expected a comma-separated subset of "
                             f"{','.join(PROPERTIES)}, got {args.properties!r}")
+    if args.certificate is not None:
+        check_input_file(args.certificate, "--certificate")
     problem = load_run_problem(args)
     sc = problem.scenario
+    out = check_output_dir(args.out or WORK_DIR / f"falsify-{sc.name}")
     design = load_design(problem, args.certificate)
     eta_max, box = None, None
     if args.certificate is not None:
         cert = load_certificate(args.certificate)
         eta_max, box = cert.quantities.get("eta_max"), operating_box(cert.quantities)
-    out = Path(args.out or WORK_DIR / f"falsify-{sc.name}")
     res = falsify(sc, design, eta=args.eta, budget=args.budget, seed=args.seed, jobs=args.jobs,
                   duration=args.duration, properties=props, box=box, method=args.method,
                   starts=args.starts)

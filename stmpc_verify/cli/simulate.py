@@ -21,7 +21,6 @@ same resolved scenario) or else from :func:`stmpc_verify.offline.design.design_f
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from stmpc_verify.cli.app import EXIT_OK, command
@@ -29,6 +28,8 @@ from stmpc_verify.cli.common import (
     WORK_DIR,
     add_run_options,
     check_duration,
+    check_input_file,
+    check_output_dir,
     check_run_floats,
     load_design,
     load_run_problem,
@@ -88,13 +89,15 @@ def _run_simulate(args: argparse.Namespace) -> int:
         raise ScenarioError("--controller", f"unknown controller {args.controller!r} "
                             f"(known: {', '.join(CONTROLLERS)})")
     check_run_floats(args)
+    if args.certificate is not None:
+        check_input_file(args.certificate, "--certificate")
     problem = load_run_problem(args)
     check_duration(args, problem)
     if args.rti and (args.backend or problem.scenario.solver.backend) != "fast":
         raise ScenarioError("--rti", "real-time iteration needs the fast backend "
                             "(--backend fast)")
+    out = check_output_dir(args.out or WORK_DIR / f"sim-{problem.scenario.name}-{args.controller}")
     design = load_design(problem, args.certificate)
-    out = Path(args.out or WORK_DIR / f"sim-{problem.scenario.name}-{args.controller}")
     with _bars(args.quiet, "simulate") as prog:
         res = simulate(problem, design, args.controller, duration=args.duration, eta=args.eta,
                        seed=args.seed, backend=args.backend, rti=args.rti,
@@ -123,10 +126,12 @@ def _run_compare(args: argparse.Namespace) -> int:
     from stmpc_verify.runtime.compare import compare_markdown, run_compare
 
     check_run_floats(args)
+    if args.certificate is not None:
+        check_input_file(args.certificate, "--certificate")
     problem = load_run_problem(args)
     check_duration(args, problem)
+    out = check_output_dir(args.out or WORK_DIR / f"compare-{problem.scenario.name}")
     design = load_design(problem, args.certificate)
-    out = Path(args.out or WORK_DIR / f"compare-{problem.scenario.name}")
     with _bars(args.quiet, "compare") as prog:
         data, results = run_compare(problem, design, duration=args.duration, eta=args.eta,
                                     seed=args.seed, backend=args.backend, progress=prog.update)

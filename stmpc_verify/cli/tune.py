@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from stmpc_verify.cli.app import EXIT_INTERNAL, EXIT_OK, command
-from stmpc_verify.cli.common import WORK_DIR
+from stmpc_verify.cli.common import WORK_DIR, check_output_dir
 from stmpc_verify.cli.progress import TaskBars
 from stmpc_verify.core.errors import ScenarioError
 from stmpc_verify.tune.finish import finish
@@ -72,7 +72,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ScenarioError("--seed", f"must be >= 0, got {args.seed}")
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
     sc = load_scenario(args.scenario)
-    out = Path(args.out) if args.out else WORK_DIR / f"tune-{sc.name}"
+    out = check_output_dir(Path(args.out) if args.out else WORK_DIR / f"tune-{sc.name}")
     try:
         with _bars(args.quiet) as bars:
             run = run_tune(sc, out, budget=args.budget, jobs=jobs,
