@@ -92,20 +92,42 @@ def _run_certify(args: argparse.Namespace) -> int:
         prog.close()
     path, pages = write_outputs(cert, out, out)
     print(f"{cert.name}: {cert.verdict}")
-    for line in _why(cert):
-        print(f"  - {line}")
+    for line in summary_lines(cert):
+        print(line)
     print(f"certificate: {path}\nreport:      {pages / 'index.html'}")
     return EXIT_OK if cert.verdict == "certified" else EXIT_NOT_CERTIFIED
 
 
-def _why(cert) -> list[str]:  # noqa: ANN001 - a Certificate
-    """The failing/inconclusive required checks, one short line each (units, directions)."""
+def summary_lines(cert) -> list[str]:  # noqa: ANN001 - a Certificate
+    """What ``certify`` prints under the verdict: for a certified design ``eta`` against
+    ``eta_max`` and the margin; otherwise the root causes of the failing or inconclusive
+    required checks (the root's line with its amounts, its consequences indented under it)."""
     from stmpc_verify.core.certificate import required_checks
-    from stmpc_verify.offline.report.hints import why_lines
+    from stmpc_verify.offline.report.hints import num
+    from stmpc_verify.offline.report.roots import FIXED, root_entries
 
-    req = set(required_checks(cert.quantities.get("design", {}).get("bound", "gronwall")))
-    return why_lines(cert, [c for c in cert.checks if c.id in req and c.verdict != "holds"],
-                     short=True)
+    q = cert.quantities
+    lines = []
+    eta, eta_max = q.get("eta"), q.get("eta_max")
+    if cert.verdict == "certified" and eta is not None and eta_max is not None:
+        share = f"{100 * eta / eta_max:.3g} % of eta_max" if eta_max > 0 else "n/a"
+        lines.append(f"  eta = {num(eta)}, eta_max = {num(eta_max)} (units of dx/dt): margin "
+                     f"eta_max - eta = {num(eta_max - eta)} (eta is {share})")
+    req = set(required_checks(q.get("design", {}).get("bound", "gronwall")))
+    failing = [c for c in cert.checks if c.id in req and c.verdict != "holds"]
+    roots = root_entries(cert, failing, short=True)
+    if roots:
+        lines.append(f"  root causes ({len(roots)}):")
+    for r in roots:
+        lines.append(f"  - {r['line']}")
+        if r["amounts"]:
+            lines.append(f"      passes at ({FIXED}): {r['amounts']}")
+        elif r["no_amount"]:
+            lines.append(f"      {r['no_amount']}")
+        if r["consequences"]:
+            lines.append(f"      fail with it, through {r['quantity']}:")
+            lines.extend(f"        - {c}" for c in r["consequences"])
+    return lines
 
 
 def _cfg_report(p: argparse.ArgumentParser) -> None:

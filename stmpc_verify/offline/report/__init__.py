@@ -38,6 +38,7 @@ from stmpc_verify.offline.report.hints import (
     why_lines,
 )
 from stmpc_verify.offline.report.hints import num as fmt
+from stmpc_verify.offline.report.roots import FIXED, root_entries
 
 __all__ = ["render_report", "check_rows", "fmt"]
 
@@ -175,10 +176,13 @@ def _context(cert: Certificate) -> dict[str, Any]:
     constructed = [c.id for c in cert.checks if by_construction(c)]
     basis = [{**b, "shown": ", ".join(i + (" (by construction)" if i in constructed else "")
                                       for i in b["ids"])} for b in evidence_basis(cert)]
+    roots = root_entries(cert, failing)
+    above = {i for rc in roots for i in rc["ids"]}
     return {"cert": cert, "q": q, "rows": check_rows(cert), "basis": basis,
-            "why": why_lines(cert, failing),
-            "blockers": why_lines(cert, blockers) + [
+            "why": roots, "fixed": FIXED,
+            "blockers": why_lines(cert, [b for b in blockers if b.id not in above]) + [
                 b for b in q.get("eta_max_blockers") or [] if b not in by_id],
+            "blockers_above": [b.id for b in blockers if b.id in above],
             "warnings": design_warnings(cert), "lqr_note": lqr_convention(cert),
             "states": list(zip(names, units, strict=False)),
             "inputs": list(zip(inames, iunits, strict=False)),

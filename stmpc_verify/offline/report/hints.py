@@ -261,10 +261,12 @@ def moves_for(c: Check, cert: Certificate) -> str:
     return h.moves
 
 
-def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> list[str]:
+def why_lines(cert: Certificate, checks: list[Check], short: bool = False,
+              moves: bool = True) -> list[str]:
     """One line per failing or inconclusive check: value and threshold with units, the
     meaning, and which parameter moves it in which direction (``short``: without the
-    meaning and the grid-floor note, for the terminal)."""
+    meaning and the grid-floor note, for the terminal; ``moves=False``: value and threshold
+    only, for a consequence shown under its root)."""
     out = []
     for c in checks:
         h = hint_for(c.id)
@@ -285,11 +287,11 @@ def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> li
                 line += f" ({name_states(c.note, cert)})"
             if c.condition == "H4" and worst_input(c, cert):
                 line += f" (worst: {worst_input(c, cert)})"
-        moves = moves_for(c, cert)
-        if h and short:
-            line += f"; moves it: {moves}"
-        elif h:
-            line += f" -- {h.meaning}. Moves it: {moves}."
+        mv = moves_for(c, cert)
+        if h and short and moves:
+            line += f"; moves it: {mv}"
+        elif h and moves:
+            line += f" -- {h.meaning}. Moves it: {mv}."
         floor = None if short else grid_floor_note(c, cert)
         if floor:
             line += f" Evaluated at {floor}."
