@@ -190,8 +190,8 @@ def closed_form_amount(inp: ClosedFormInputs, check_id: str, name: str,
     while not ok(lo):
         lo = max(lo / 4.0, floor)
         if lo == floor and not ok(lo):
-            return Amount(name, sense, None, unit, f"down to {floor:.3g}{' ' + unit if unit else ''}",
-                          how)
+            u = f" {unit}" if unit else ""
+            return Amount(name, sense, None, unit, f"down to {floor:.3g}{u}", how)
     lo, hi = geometric_bisect(ok, lo, x0, 200, rtol=1e-9)
     return Amount(name, sense, lo, unit, "", how)
 

@@ -15,7 +15,6 @@ To add a check (e.g. a sampled-data form of Assumption 2 that depends on ``P`` l
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from typing import Any
 
 from stmpc_verify.core.certificate import Certificate, Check
