@@ -17,6 +17,7 @@ from pathlib import Path
 
 from stmpc_verify.cli.app import EXIT_NOT_CERTIFIED, EXIT_OK, command
 from stmpc_verify.core.errors import ScenarioError
+from stmpc_verify.core.evidence_text import number, property_line
 from stmpc_verify.evidence.properties import PROPERTIES
 
 
@@ -128,11 +129,15 @@ def _run(args: argparse.Namespace) -> int:
         ef = es["eta_falsified"]
         es["ratio"] = (ef / eta_max) if (ef is not None and eta_max) else None
         extra["eta_search"] = es
-        print(f"eta_falsified = {ef}, eta_max = {eta_max}, ratio = {es['ratio']}")
+        print(f"eta_falsified = {number(ef)}, eta_max = {number(eta_max)}, "
+              f"ratio = {number(es['ratio'])}")
     summary = write_results(res, out, sc, extra)
     n = len(summary["counterexamples"])
-    print(f"falsify {sc.name} at eta = {res.eta:.6g}: {n} counterexample(s) "
-          f"{', '.join(summary['counterexamples'])} -> {out}")
+    for p, s in summary["properties"].items():
+        print(f"  {property_line(p, s)}")
+    print(f"falsify {sc.name} at eta = {number(res.eta)} (units of dx/dt): {n} "
+          f"counterexample(s){' ' + ', '.join(summary['counterexamples']) if n else ''} -> "
+          f"{out} (falsify.json, falsify.md)")
     return EXIT_NOT_CERTIFIED if n else EXIT_OK
 
 

@@ -23,7 +23,8 @@ import numpy as np
 from stmpc_verify.core.bisect import geometric_bisect
 from stmpc_verify.core.design import Design
 from stmpc_verify.core.errors import ScenarioError
-from stmpc_verify.core.io import atomic_write_json
+from stmpc_verify.core.evidence_text import EXCESS_UNITS, number, property_line
+from stmpc_verify.core.io import atomic_write_json, atomic_write_text
 from stmpc_verify.core.problem import Problem, build
 from stmpc_verify.core.scenario import Scenario, scenario_from_data
 from stmpc_verify.evidence.properties import PROPERTIES, TOL
@@ -129,7 +130,9 @@ def search_property(scenario_data: dict[str, Any], design_data: dict[str, Any], 
         if r.excess is not None and (out.best is None or r.excess > out.best):
             out.best = r.excess
         if out.examples % 10 == 0:
-            print(f"falsify {prop}: {out.examples} examples, best excess {out.best}",
+            worst = ("none reached yet" if out.best is None
+                     else f"{number(out.best)} ({EXCESS_UNITS[prop]})")
+            print(f"falsify {prop}: {out.examples} examples, worst excess {worst}",
                   file=sys.stderr, flush=True)
         return r.violated
 
@@ -261,11 +264,7 @@ def falsify(scenario: Scenario, design: Design, *, eta: float | None = None, bud
         found = Parallel(n_jobs=jobs, backend="loky")(delayed(search_property)(*a) for a in args)
     res = FalsifyResult(e, {s.prop: s for s in found}, method)
     for s in found:
-        wc = "" if s.worst_case is None else f", {s.worst_case['starts']} worst-case starts"
-        print(f"falsify {s.prop}: {s.examples} examples ({s.rejected} rejected){wc}, "
-              f"exercised in {s.exercised}, best excess {s.best}, "
-              f"{'COUNTEREXAMPLE (' + s.found['method'] + ')' if s.found else 'none found'} "
-              f"({s.seconds:.1f} s)", file=sys.stderr, flush=True)
+        print(f"falsify {property_line(s.prop, search_data(s))}", file=sys.stderr, flush=True)
     return res
 
 
@@ -283,7 +282,33 @@ def write_results(res: FalsifyResult, out: Path, scenario: Scenario, extra: dict
                "properties": {p: search_data(s) for p, s in res.searches.items()},
                "counterexamples": files, **extra}
     atomic_write_json(out / "falsify.json", summary)
+    atomic_write_text(out / "falsify.md", falsify_markdown(summary))
     return summary
+
+
+def falsify_markdown(summary: dict[str, Any]) -> str:
+    """``falsify.md``: one row per property, numbers with units, "not exercised" said so."""
+    from stmpc_verify.core.evidence_text import excess_text, exercised_text, outcome_text
+
+    lines = [f"# Falsifier run: `{summary['scenario']}`", "",
+             f"Scenario sha256 `{summary['scenario_sha256']}`; eta = {number(summary['eta'])} "
+             "(bound on ||G w||_2, units of dx/dt); method "
+             f"`{summary['method']}`; seed {summary.get('seed', 'n/a')}; budget "
+             f"{summary.get('budget', 'n/a')} examples per property (docs/evidence.md §3).", "",
+             "| property | examples (rejected) | exercised | worst excess | result |",
+             "|---|---|---|---|---|"]
+    for p, s in summary["properties"].items():
+        lines.append(f"| {p} | {s['examples']} ({s['rejected']}) | {exercised_text(s)} | "
+                     f"{excess_text(p, s)} | {outcome_text(s)} |")
+    lines += ["", "A property that no example reached gives no evidence either way. Excess = "
+              "left side - right side of the property (> its tolerance: a violation)."]
+    es = summary.get("eta_search")
+    if es:
+        lines += ["", f"eta_falsified = {number(es.get('eta_falsified'))}, eta_max = "
+                  f"{number(summary.get('eta_max'))}, ratio = {number(es.get('ratio'))}."]
+    files = summary.get("counterexamples") or []
+    lines += ["", "Counterexample files: " + (", ".join(f"`{f}`" for f in files) or "none")]
+    return "\n".join(lines) + "\n"
 
 
 def search_data(s: Search) -> dict[str, Any]:

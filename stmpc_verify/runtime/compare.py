@@ -78,6 +78,8 @@ def run_compare(problem: Problem, design: Design, *, controllers: tuple[str, ...
         "control_period": first["control_period"],
         "sampling_period": first["sampling_period"],
         "backend": first["backend"],
+        "input_units": ", ".join(f"{n} {u}" for n, u in zip(
+            problem.model.input_names, problem.model.input_units, strict=False)),
         "design": {k: first["design"][k] for k in ("label", "frame", "r", "d", "L", "L_source",
                                                    "eta", "wbar", "bound", "theta",
                                                    "delta_min", "delta_min_capped")},
@@ -119,22 +121,25 @@ def compare_markdown(data: dict[str, Any]) -> str:
     pos_unit = tr0.get("position_unit", "m")
     pos_name = "pos" if pos_unit == "m" else f"norm e({', '.join(pos_states)})"
     iae_unit = f"{pos_unit} s" if pos_unit not in ("-", "mixed") else f"{pos_unit}, times s"
+    in_units = data.get("input_units") or "the inputs' own units"
     lines = [
         f"# Controller comparison: `{data['scenario']['name']}`",
         "",
         f"Scenario sha256 `{data['scenario']['sha256']}`; seed {data['seed']}; "
-        f"eta = {data['eta']:g} (profile `{data['disturbance_profile']}`); "
+        f"eta = {data['eta']:.4g} (bound on ||G w||_2, units of dx/dt; profile "
+        f"`{data['disturbance_profile']}`); "
         f"duration {data['duration']:g} s; control period {data['control_period']:g} s; "
         f"OCP backend `{data['backend']}`.",
         "",
-        f"Design: {ds['label'] or 'design'} (frame `{ds['frame']}`), r = {ds['r']:.4g}, "
-        f"d = {ds['d']:.4g}, L = {ds['L']:.4g} ({ds['L_source']}), w_bar = {ds['wbar']:.4g}, "
-        f"bound `{ds['bound']}`, theta = {ds['theta']:.4g}, delta_min = "
+        f"Design: {ds['label'] or 'design'} (frame `{ds['frame']}`), r = {ds['r']:.6g}, "
+        f"d = {ds['d']:.6g} (r - d = {ds['r'] - ds['d']:.4g}; P-norm of the error), "
+        f"L = {ds['L']:.4g} 1/s ({ds['L_source']}), w_bar = {ds['wbar']:.4g} P-norm/s, "
+        f"bound `{ds['bound']}`, theta = {ds['theta']:.4g} (P-norm), delta_min = "
         f"{_f(ds['delta_min'], none='∞')} s (capped: {ds['delta_min_capped']:.4g} s).",
         "",
         "| controller | OCP solves | solves before X_r | samples | samples before X_r | "
         "t enter X_r (s) | "
-        f"RMSE {pos_name} ({pos_unit}) | IAE {pos_name} ({iae_unit}) | peak input | "
+        f"RMSE {pos_name} ({pos_unit}) | IAE {pos_name} ({iae_unit}) | peak input ({in_units}) | "
         "solve median (ms) | solve max (ms) | "
         "failures | soft solves |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -147,7 +152,7 @@ def compare_markdown(data: dict[str, Any]) -> str:
             f"| `{n}` | {c['ocp_solves']} | {c['solves_before_Xr']} | {c['samples']} | "
             f"{c['samples_before_Xr']} | "
             f"{_f(c['t_enter_Xr'], none='never')} | {_f(c['tracking']['position_rmse'])} | "
-            f"{_f(c['tracking']['position_iae'])} | {_f(c['peak_input'], '.1f')} | "
+            f"{_f(c['tracking']['position_iae'])} | {_f(c['peak_input'])} | "
             f"{_f(med, '.1f')} | {_f(mx, '.1f')} | {c['failures']} | {c['soft_solves']} |")
     lines += [
         "",

@@ -22,6 +22,7 @@ import jinja2
 import markupsafe
 
 from stmpc_verify.core.certificate import Certificate, Check, required_checks
+from stmpc_verify.core.evidence_text import excess_text, exercised_text
 from stmpc_verify.core.io import atomic_write_bytes, atomic_write_text
 from stmpc_verify.offline.report.doclinks import doc_links
 from stmpc_verify.offline.report.figures import all_figures
@@ -118,6 +119,8 @@ def _env() -> jinja2.Environment:
                              undefined=jinja2.StrictUndefined)
     env.filters["fmt"] = fmt
     env.filters["code"] = _code_html
+    env.globals["exercised_text"] = exercised_text
+    env.globals["excess_text"] = excess_text
     return env
 
 
