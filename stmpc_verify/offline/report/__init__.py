@@ -14,17 +14,12 @@ does not apply. Checks that hold by construction are shown so and not counted as
 from __future__ import annotations
 
 import base64
-import re
 from pathlib import Path
 from typing import Any
 
-import jinja2
-import markupsafe
-
 from stmpc_verify.core.certificate import Certificate, Check, required_checks
-from stmpc_verify.core.evidence_text import excess_text, exercised_text
 from stmpc_verify.core.io import atomic_write_bytes, atomic_write_text
-from stmpc_verify.offline.report.doclinks import doc_links
+from stmpc_verify.offline.report.doclinks import doc_links, write_excerpts
 from stmpc_verify.offline.report.figures import all_figures
 from stmpc_verify.offline.report.hints import (
     by_construction,
@@ -40,6 +35,10 @@ from stmpc_verify.offline.report.hints import (
 )
 from stmpc_verify.offline.report.hints import num as fmt
 from stmpc_verify.offline.report.roots import FIXED, root_entries
+from stmpc_verify.offline.report.templating import environment
+
+#: What the report cites besides its checks: how the amounts of the root causes are read.
+AMOUNTS_CITATION = "docs/math.md §5.7"
 
 __all__ = ["render_report", "check_rows", "fmt"]
 
@@ -102,26 +101,6 @@ def check_rows(cert: Certificate) -> list[dict[str, Any]]:
                      "paper": [_cell(c, required, cert) for c in cs if c.form == "paper"],
                      "consistent": [_cell(c, required, cert) for c in cs if c.form != "paper"]})
     return rows
-
-
-def _code_html(text: str) -> markupsafe.Markup:
-    """HTML of a Markdown-ish line: escaped, with `x` as <code>x</code>."""
-    esc = str(markupsafe.escape(text))
-    return markupsafe.Markup(re.sub(r"`([^`]+)`", r"<code>\1</code>", esc))
-
-
-def _env() -> jinja2.Environment:
-    loader = jinja2.PackageLoader("stmpc_verify.offline.report", "templates")
-    env = jinja2.Environment(loader=loader,
-                             autoescape=jinja2.select_autoescape(["html", "html.j2"],
-                                                                default_for_string=False),
-                             trim_blocks=True, lstrip_blocks=True,
-                             undefined=jinja2.StrictUndefined)
-    env.filters["fmt"] = fmt
-    env.filters["code"] = _code_html
-    env.globals["exercised_text"] = exercised_text
-    env.globals["excess_text"] = excess_text
-    return env
 
 
 def evidence_basis(cert: Certificate) -> list[dict[str, Any]]:
@@ -230,16 +209,19 @@ def render_report(cert: Certificate, out_dir: str | Path) -> Path:
     names = None
     figs = all_figures(cert, names)
     ctx = _context(cert)
-    for row in ctx["rows"]:   # each check links the section that derives it (doclinks)
-        for c in row["paper"] + row["consistent"]:
-            c["links"] = doc_links(c["equation"], out)
+    cells = [c for row in ctx["rows"] for c in row["paper"] + row["consistent"]]
+    # the cited sections travel with the report (out/docs/); each check links its section
+    written = write_excerpts([c["equation"] for c in cells] + [AMOUNTS_CITATION], out)
+    for c in cells:
+        c["links"] = doc_links(c["equation"], written)
+    ctx["amounts_links"] = doc_links(AMOUNTS_CITATION, written)
     md_figs = []
     html_figs = []
     for stem, (caption, png) in figs.items():
         atomic_write_bytes(out / f"{stem}.png", png)
         md_figs.append({"file": f"{stem}.png", "caption": caption})
         html_figs.append({"data": base64.b64encode(png).decode("ascii"), "caption": caption})
-    env = _env()
+    env = environment()
     atomic_write_text(out / "index.md", env.get_template("index.md.j2").render(
         figures=md_figs, **ctx))
     atomic_write_text(out / "index.html", env.get_template("index.html.j2").render(

@@ -54,7 +54,8 @@ def test_html_carries_every_markdown_section_and_line(rendered: tuple) -> None:
     for heading in re.findall(r"^#+ (.+)$", md, flags=re.M):
         assert _norm(heading.replace("`", "")) in body, heading
     for line in re.findall(r"^- (.+)$", md, flags=re.M):
-        plain = re.sub(r"\*\*|`", "", line)
+        plain = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", line)   # a link reads as its text
+        plain = re.sub(r"\*\*|`", "", plain)
         plain = re.sub(r"^WARNING: ", "WARNING: ", plain)
         assert _norm(plain) in body, plain[:80]
     assert "Every check in detail" in body
