@@ -142,8 +142,44 @@ def fig_delta_min(cert: Certificate) -> bytes | None:
     return _png(fig)
 
 
+def legend_overlaps(ax: Any, leg: Any, renderer: Any) -> bool:
+    """Whether the legend ``leg`` covers any of ``ax``'s data: a line's path crossing its box
+    or a scatter point inside it (display coordinates)."""
+    box = leg.get_window_extent(renderer)
+    for line in ax.get_lines():
+        path = line.get_transform().transform_path(line.get_path())
+        if path.intersects_bbox(box, filled=False):
+            return True
+    for coll in ax.collections:
+        offsets = np.asarray(coll.get_offsets(), float)
+        if offsets.size:
+            x, y = coll.get_offset_transform().transform(offsets).T
+            if ((x >= box.x0) & (x <= box.x1) & (y >= box.y0) & (y <= box.y1)).any():
+                return True
+    return False
+
+
+def place_legend(fig: Figure, ax: Any, **kw: Any) -> Any:
+    """The legend at matplotlib's ``loc="best"``; where every place inside the axes covers
+    data, below the axes instead (outside the plot, so it covers nothing)."""
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    leg = ax.legend(loc="best", **kw)
+    canvas.draw()
+    if legend_overlaps(ax, leg, canvas.get_renderer()):
+        leg.remove()
+        leg = ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+                        **{k: v for k, v in kw.items() if k != "ncol"})
+    return leg
+
+
 def fig_lipschitz(cert: Certificate) -> bytes | None:
     """Lipschitz constants along the reference, against the set-wide values and the paper."""
+    fig = draw_lipschitz(cert)
+    return None if fig is None else _png(fig)
+
+
+def draw_lipschitz(cert: Certificate) -> Figure | None:
+    """The figure of :func:`fig_lipschitz` (legend placed by :func:`place_legend`)."""
     lip = cert.quantities.get("lipschitz") or {}
     prof = lip.get("profile")
     if not prof:
@@ -168,9 +204,9 @@ def fig_lipschitz(cert: Certificate) -> bytes | None:
     ax.set_xlabel("t (s)")
     ax.set_ylabel("constant (1/s)")
     ax.set_title("Lipschitz constants along the reference")
-    ax.legend(fontsize=7, loc="best")
     ax.grid(True, alpha=0.3)
-    return _png(fig)
+    place_legend(fig, ax, fontsize=7)
+    return fig
 
 
 _PAIRS = ((0, 1), (2, 5), (3, 4))
@@ -179,6 +215,12 @@ _PAIRS = ((0, 1), (2, 5), (3, 4))
 def fig_ellipsoid(cert: Certificate, names: list[str] | None = None) -> bytes | None:
     """Projections of ``X_r`` with the sampled points of ``V_dot + E`` (green <= 0, red > 0)
     and the worst-case points (black crosses)."""
+    fig = draw_ellipsoid(cert, names)
+    return None if fig is None else _png(fig)
+
+
+def draw_ellipsoid(cert: Certificate, names: list[str] | None = None) -> Figure | None:
+    """The figure of :func:`fig_ellipsoid` (legend placed by :func:`place_legend`)."""
     q = cert.quantities
     P = np.asarray(q["P"], float)
     n = P.shape[0]
@@ -224,11 +266,10 @@ def fig_ellipsoid(cert: Certificate, names: list[str] | None = None) -> bytes | 
         ax.set_ylabel(names[j])
         ax.set_aspect("auto")
         ax.grid(True, alpha=0.3)
-        if k == 0:
-            ax.legend(fontsize=6, loc="upper right")
     fig.suptitle(f"Terminal set X_r = {{||e||_P <= {r:.3g}}} ({q.get('frame', '')} frame)")
     fig.tight_layout()
-    return _png(fig)
+    place_legend(fig, fig.axes[0], fontsize=6)
+    return fig
 
 
 def fig_eig_P(cert: Certificate) -> bytes | None:
