@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 import tempfile
+import textwrap
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -71,8 +72,32 @@ def _run_show(args: argparse.Namespace) -> int:
         print(json.dumps(sc.to_data(), indent=2))
     else:
         print(f"# resolved scenario {sc.name!r}, sha256 {sc.sha256()}")
-        print(sc.to_toml(), end="")
+        print(annotate_derived(sc.to_toml()), end="")
     return EXIT_OK
+
+
+def annotate_derived(toml_text: str) -> str:
+    """The resolved scenario's TOML with a comment on each value of ``r``, ``alpha``, ``d`` in
+    ``[terminal]`` that binary floating point made long (the one derived from the other two,
+    e.g. ``alpha = d / r = 0.16 / 0.2`` is stored as ``0.7999999999999999``): the value is
+    printed exactly as stored (its shortest round-trip form), and the comment says why and
+    what the file would give to store the short value."""
+    out, table = [], None
+    for line in toml_text.splitlines(keepends=True):
+        if line.startswith("["):
+            table = line.strip()
+        key, sep, val = line.partition(" = ")
+        if table == "[terminal]" and sep and key in ("r", "alpha", "d"):
+            try:
+                v = float(val)
+            except ValueError:
+                v = None
+            if v is not None and float(f"{v:.15g}") != v:
+                line = (f"{line.rstrip()}  # stored as computed (d = alpha r in binary floating "
+                        f"point); {key} = {v:.15g} in the file would store {float(f'{v:.15g}')!r}"
+                        "\n")
+        out.append(line)
+    return "".join(out)
 
 
 command("scenarios", "list the built-in scenarios")((_cfg_scenarios, _run_scenarios))
@@ -92,10 +117,25 @@ def _load_plugins() -> None:
                 raise
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's help layout, wrapped at spaces only: a word, a path or an option with hyphens
+    (``stmpc-verify-out/tune-<scenario>``) is never split across lines."""
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        text = self._whitespace_matcher.sub(" ", text).strip()
+        return textwrap.wrap(text, width, break_long_words=False, break_on_hyphens=False)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        text = self._whitespace_matcher.sub(" ", text).strip()
+        return textwrap.fill(text, width, initial_indent=indent, subsequent_indent=indent,
+                             break_long_words=False, break_on_hyphens=False)
+
+
 def build_parser() -> argparse.ArgumentParser:
+    """The console script's parser: every registered subcommand, help wrapped at spaces."""
     _load_plugins()
     parser = argparse.ArgumentParser(
-        prog="stmpc-verify",
+        prog="stmpc-verify", formatter_class=HelpFormatter,
         description="Certify and tune self-triggered MPC (STMPC) designs.",
         epilog="exit status: 0 ok / certified, 1 not certified or inconclusive, 2 bad input "
                "(one line naming the field), 3 internal error (one line and the path of a log "
@@ -103,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (cfg, _run, help_) in _COMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
+        p = sub.add_parser(name, help=help_, description=help_, formatter_class=HelpFormatter)
         cfg(p)
     return parser
 
