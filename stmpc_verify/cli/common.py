@@ -124,17 +124,7 @@ def check_input_file(path: str | Path, option: str) -> Path:
     ScenarioError
         One line naming ``option`` and the reason.
     """
-    p = Path(path)
-    if not p.exists():
-        raise ScenarioError(option, f"{p} does not exist")
-    if p.is_dir():
-        raise ScenarioError(option, f"{p} is a folder, not a file")
-    try:
-        with open(p, "rb"):
-            pass
-    except OSError as exc:
-        raise ScenarioError(option, f"cannot read {p}: {exc.strerror or exc}") from None
-    return p
+    return _check_input(Path(path), option, folder=False)
 
 
 def check_input_dir(path: str | Path, option: str) -> Path:
@@ -156,13 +146,22 @@ def check_input_dir(path: str | Path, option: str) -> Path:
     ScenarioError
         One line naming ``option`` and the reason.
     """
-    p = Path(path)
+    return _check_input(Path(path), option, folder=True)
+
+
+def _check_input(p: Path, option: str, folder: bool) -> Path:
     if not p.exists():
         raise ScenarioError(option, f"{p} does not exist")
-    if not p.is_dir():
+    if folder and not p.is_dir():
         raise ScenarioError(option, f"{p} is not a folder")
+    if not folder and p.is_dir():
+        raise ScenarioError(option, f"{p} is a folder, not a file")
     try:
-        next(iter(os.scandir(p)), None)
+        if folder:
+            next(iter(os.scandir(p)), None)
+        else:
+            with open(p, "rb"):
+                pass
     except OSError as exc:
         raise ScenarioError(option, f"cannot read {p}: {exc.strerror or exc}") from None
     return p

@@ -167,14 +167,7 @@ def inputs_from_data(d: dict[str, Any]) -> ClosedFormInputs:
     -------
     ClosedFormInputs
     """
-    kw = dict(d)
-    kw["L_evidence"] = Evidence(kw["L_evidence"])
-    if kw.get("mu_evidence") is not None:
-        kw["mu_evidence"] = Evidence(kw["mu_evidence"])
-    for k in ("lhs_taus", "lhs"):
-        if kw.get(k) is not None:
-            kw[k] = np.asarray(kw[k], float)
-    return ClosedFormInputs(**kw)
+    return ClosedFormInputs.from_data(d)
 
 
 def x0_error_P(problem: Problem, design: Design) -> float:

@@ -162,6 +162,18 @@ class ClosedFormInputs:
     def wbar(self) -> float:
         return self.wbar_unit * self.eta
 
+    @classmethod
+    def from_data(cls, d: dict) -> ClosedFormInputs:
+        """The inputs recorded in a certificate (``quantities["closed_form_inputs"]``)."""
+        kw = dict(d)
+        kw["L_evidence"] = Evidence(kw["L_evidence"])
+        if kw.get("mu_evidence") is not None:
+            kw["mu_evidence"] = Evidence(kw["mu_evidence"])
+        for k in ("lhs_taus", "lhs"):
+            if kw.get(k) is not None:
+                kw[k] = np.asarray(kw[k], float)
+        return cls(**kw)
+
     def at(self, *, eta: float | None = None, r: float | None = None) -> ClosedFormInputs:
         """The same design at another ``eta`` and/or ``r`` (``d`` kept)."""
         return replace(self, eta=self.eta if eta is None else float(eta),

@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from stmpc_verify.core.bisect import geometric_bisect
-from stmpc_verify.core.certificate import Certificate, Check, Evidence
+from stmpc_verify.core.certificate import Certificate, Check
 from stmpc_verify.offline.conditions import ClosedFormInputs, closed_form_checks
 
 #: Significant digits of an amount.
@@ -123,18 +123,7 @@ SPAN = 1e6
 def inputs_of(cert: Certificate) -> ClosedFormInputs | None:
     """The closed-form inputs recorded in the certificate (``None`` when absent)."""
     d = cert.quantities.get("closed_form_inputs")
-    if not d:
-        return None
-    from numpy import asarray
-
-    kw = dict(d)
-    kw["L_evidence"] = Evidence(kw["L_evidence"])
-    if kw.get("mu_evidence") is not None:
-        kw["mu_evidence"] = Evidence(kw["mu_evidence"])
-    for k in ("lhs_taus", "lhs"):
-        if kw.get(k) is not None:
-            kw[k] = asarray(kw[k], float)
-    return ClosedFormInputs(**kw)
+    return ClosedFormInputs.from_data(d) if d else None
 
 
 def holds_at(inp: ClosedFormInputs, check_id: str) -> bool:

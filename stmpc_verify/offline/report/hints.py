@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from stmpc_verify.core.certificate import Certificate, Check
+from stmpc_verify.core.evidence_text import number
 
 __all__ = ["Hint", "HINTS", "hint_for", "why_lines", "by_construction", "design_warnings",
            "grid_floor_note", "grid_floored", "lqr_convention", "moves_for", "num", "unit_of",
@@ -133,22 +134,13 @@ def hint_for(check_id: str) -> Hint | None:
 
 
 def num(v: Any, digits: int = 4) -> str:
-    """A number for prose and tables: ``∞`` for infinity, ``not computed`` for a missing value."""
-    if v is None:
-        return "not computed"
+    """A number for prose and tables: ``∞`` for infinity, ``not computed`` for a missing value
+    (:func:`stmpc_verify.core.evidence_text.number` for floats)."""
     if isinstance(v, bool) or isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        if math.isnan(v):
-            return "not computed (NaN)"
-        if math.isinf(v):
-            return "∞" if v > 0 else "-∞"
-        if v == 0:
-            return "0"
-        if 1e-3 <= abs(v) < 1e5:
-            return f"{v:.{digits}g}"
-        return f"{v:.{digits - 1}e}"
-    return str(v)
+        return "not computed (NaN)" if math.isnan(v) else number(v, digits)
+    return "not computed" if v is None else str(v)
 
 
 def name_states(text: str | None, cert: Certificate) -> str | None:
