@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from stmpc_verify.core.certificate import Certificate, Check
+from stmpc_verify.core.evidence_text import number
 
 __all__ = ["Hint", "HINTS", "hint_for", "why_lines", "by_construction", "design_warnings",
            "grid_floor_note", "grid_floored", "lqr_convention", "moves_for", "num", "unit_of",
@@ -133,22 +134,13 @@ def hint_for(check_id: str) -> Hint | None:
 
 
 def num(v: Any, digits: int = 4) -> str:
-    """A number for prose and tables: ``∞`` for infinity, ``not computed`` for a missing value."""
-    if v is None:
-        return "not computed"
+    """A number for prose and tables: ``∞`` for infinity, ``not computed`` for a missing value
+    (:func:`stmpc_verify.core.evidence_text.number` for floats)."""
     if isinstance(v, bool) or isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        if math.isnan(v):
-            return "not computed (NaN)"
-        if math.isinf(v):
-            return "∞" if v > 0 else "-∞"
-        if v == 0:
-            return "0"
-        if 1e-3 <= abs(v) < 1e5:
-            return f"{v:.{digits}g}"
-        return f"{v:.{digits - 1}e}"
-    return str(v)
+        return "not computed (NaN)" if math.isnan(v) else number(v, digits)
+    return "not computed" if v is None else str(v)
 
 
 def name_states(text: str | None, cert: Certificate) -> str | None:
@@ -261,10 +253,12 @@ def moves_for(c: Check, cert: Certificate) -> str:
     return h.moves
 
 
-def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> list[str]:
+def why_lines(cert: Certificate, checks: list[Check], short: bool = False,
+              moves: bool = True) -> list[str]:
     """One line per failing or inconclusive check: value and threshold with units, the
     meaning, and which parameter moves it in which direction (``short``: without the
-    meaning and the grid-floor note, for the terminal)."""
+    meaning and the grid-floor note, for the terminal; ``moves=False``: value and threshold
+    only, for a consequence shown under its root)."""
     out = []
     for c in checks:
         h = hint_for(c.id)
@@ -285,11 +279,11 @@ def why_lines(cert: Certificate, checks: list[Check], short: bool = False) -> li
                 line += f" ({name_states(c.note, cert)})"
             if c.condition == "H4" and worst_input(c, cert):
                 line += f" (worst: {worst_input(c, cert)})"
-        moves = moves_for(c, cert)
-        if h and short:
-            line += f"; moves it: {moves}"
-        elif h:
-            line += f" -- {h.meaning}. Moves it: {moves}."
+        mv = moves_for(c, cert)
+        if h and short and moves:
+            line += f"; moves it: {mv}"
+        elif h and moves:
+            line += f" -- {h.meaning}. Moves it: {mv}."
         floor = None if short else grid_floor_note(c, cert)
         if floor:
             line += f" Evaluated at {floor}."
